@@ -139,6 +139,10 @@ optimize:
   # measured on the bench's cylinders: the bend improves (Hausdorff 5.8e-3 -> 4.2e-3, 35 -> 46
   # iterations) but the stretch worsens (3.7e-3 -> 4.4e-3) (benchmarks/README.md).
   logit_bound: 8.0
+  # Upper bound on every designed gauge pressure (Pa; 0 = none, as in the paper). Set it to what
+  # the rig's regulated supply delivers (config/calibration.yaml supply_pressure), or the design
+  # may ask for more than the valve driver can give (it refuses such a target).
+  max_pressure: 0.0
   # Newton iterations allowed to a trial step's warm-started equilibrium before it is rejected.
   trial_newton_iterations: 30
   # Relative force residual of a trial step's equilibrium (the final state uses fem.newton_tolerance).

@@ -6,7 +6,7 @@ last Newton factorization, or one new factorization), solve all right-hand sides
 :math:`(J^TJ + \lambda D)\,\delta = -J^Tr` with Marquardt's scaling
 :math:`D = \max(\operatorname{diag}(J^TJ), \epsilon \max\operatorname{diag}(J^TJ))`
 (``damping_floor`` ε). Unknowns are scaled to O(1): logits t for β and p / E_soft for
-pressures. Bounds (|t| <= logit_bound, p >= 0) are kept by an active set and a projection, and
+pressures. Bounds (|t| <= logit_bound, 0 <= p <= max_pressure) are kept by an active set and a projection, and
 the step limits (``max_logit_step``, ``max_pressure_step``) by raising λ (see
 :class:`_StepSolver`). The equilibria at θ+δ are re-solved from the linear prediction
 :math:`x + (\partial x/\partial\theta)\,\delta` (a warm start). A step is accepted only if it
@@ -213,7 +213,8 @@ def _linearization_point(objective: PneumaticObjective, state: State, params: Op
     """
     if params.probe_pressure <= 0 or not objective.n_groups or np.any(state.scaled_pressures != 0):
         return None
-    probe = objective.solve_state(state.logits, np.full_like(state.scaled_pressures, params.probe_pressure),
+    probe_pressure = min(params.probe_pressure, objective.scaled_pressure_bound)
+    probe = objective.solve_state(state.logits, np.full_like(state.scaled_pressures, probe_pressure),
                                   state.rotations, state.translations, trial=True)
     if probe is None:
         return None
@@ -223,8 +224,9 @@ def _linearization_point(objective: PneumaticObjective, state: State, params: Op
 class _StepSolver:
     """Damped Gauss–Newton steps with bounds and step limits, for every λ of one iteration.
 
-    Bounds: |t| <= logit_bound (β within [sigmoid(-T), sigmoid(T)]) and gauge pressures >= 0
-    (chambers are inflated, never evacuated, as in the paper). An unknown at its bound whose
+    Bounds: |t| <= logit_bound (β within [sigmoid(-T), sigmoid(T)]) and
+    0 <= gauge pressure <= max_pressure (chambers are inflated, never evacuated, as in the
+    paper; the upper bound, off by default, is what the rig's supply delivers). An unknown at its bound whose
     gradient pushes it outwards is held (an active set), so that a saturated β, whose curvature
     vanishes, neither absorbs the step nor forces the damping up for everyone. Step limits:
     max |δt| <= max_logit_step and max |δq| <= max_pressure_step; a step beyond them is
@@ -247,7 +249,9 @@ class _StepSolver:
         bound = params.logit_bound
         gt = g[: self.n_groups]
         held[: self.n_groups] = ((self.t >= bound) & (gt < 0)) | ((self.t <= -bound) & (gt > 0))
-        held[self.pressure_index] = (self.q <= 0) & (g[self.pressure_index] > 0)
+        self.q_max = objective.scaled_pressure_bound
+        gq = g[self.pressure_index]
+        held[self.pressure_index] = ((self.q <= 0) & (gq > 0)) | ((self.q >= self.q_max) & (gq < 0))
         self.n = n
         self.free = np.flatnonzero(~held)
         self.inv_sqrt_d = 1.0 / np.sqrt(scaling[self.free])
@@ -271,7 +275,7 @@ class _StepSolver:
             step = self.raw(damping)
             # Project onto the bounds.
             step[:n_groups] = np.clip(self.t + step[:n_groups], -bound, bound) - self.t
-            step[self.pressure_index] = np.maximum(self.q + step[self.pressure_index], 0.0) - self.q
+            step[self.pressure_index] = np.clip(self.q + step[self.pressure_index], 0.0, self.q_max) - self.q
             too_long = (float(np.max(np.abs(step[:n_groups]), initial=0.0)) > params.max_logit_step
                         or float(np.max(np.abs(step[self.pressure_index]), initial=0.0)) > params.max_pressure_step)
             if not too_long:

@@ -40,6 +40,8 @@ class OptimizeParams:
             beyond it the sigmoid is flat and the variable only stalls the iteration.
         trial_newton_iterations: Newton budget of a trial step's warm-started equilibrium; a
             trial that needs more is rejected as too long a step (the damping then grows).
+        max_pressure: upper bound on every designed gauge pressure, Pa (0: none, as in the
+            paper). Set it to what the rig's supply delivers, or the design may ask for more.
         full_space_groups: N, clusters of the full-space baseline (paper Sec. 8: 1862).
         seed: random seed (surface sampling, k-means).
         hausdorff_samples: points sampled per surface for the Hausdorff distance, besides the
@@ -69,6 +71,7 @@ class OptimizeParams:
     probe_pressure: float = 0.1
     logit_bound: float = 8.0
     trial_newton_iterations: int = 30
+    max_pressure: float = 0.0
     full_space_groups: int = 1862
     seed: int = 0
     hausdorff_samples: int = 20000
@@ -85,6 +88,8 @@ class OptimizeParams:
         if self.interpolation not in INTERPOLATIONS:
             raise InputError(f"optimize.interpolation: {self.interpolation!r} is not one of "
                              f"{', '.join(INTERPOLATIONS)}")
+        if not self.max_pressure >= 0:
+            raise InputError(f"optimize.max_pressure: must be >= 0 Pa gauge (0: no bound), got {self.max_pressure}")
         if self.probe_pressure < 0:
             raise InputError(f"optimize.probe_pressure: must be >= 0, got {self.probe_pressure}")
         if self.alpha < 0:

@@ -215,6 +215,11 @@ class PneumaticObjective:
         own = self.n_groups + j * (self.n_chambers + self.n_rigid) + np.arange(self.n_chambers + self.n_rigid)
         return np.concatenate([np.arange(self.n_groups), own])
 
+    @property
+    def scaled_pressure_bound(self) -> float:
+        """Upper bound of a scaled pressure p / E_soft (``params.max_pressure``; inf when 0)."""
+        return self.params.max_pressure / self.pressure_scale if self.params.max_pressure > 0 else float("inf")
+
     def pressure_indices(self) -> NDArray[np.int64]:
         """Global unknown indices of the scaled pressures, in ``(K, C)`` C order."""
         base = self.n_groups + np.arange(self.n_targets)[:, None] * (self.n_chambers + self.n_rigid)
@@ -228,6 +233,9 @@ class PneumaticObjective:
              if logits is None else np.asarray(logits, dtype=np.float64).copy())
         q = (np.zeros((self.n_targets, self.n_chambers)) if pressures is None
              else np.asarray(pressures, dtype=np.float64).reshape(self.n_targets, self.n_chambers) / self.pressure_scale)
+        if np.any(q < 0) or np.any(q > self.scaled_pressure_bound):
+            raise InputError(f"optimize: initial pressures must lie in [0, optimize.max_pressure = "
+                             f"{self.params.max_pressure:g}] Pa gauge")
         state = self.solve_state(t, q, np.tile(np.eye(3), (self.n_targets, 1, 1)), np.zeros((self.n_targets, 3)))
         if state is None:
             raise InputError("optimize: the initial equilibria did not converge")

@@ -10,8 +10,7 @@ from pathlib import Path
 
 from pneu_ros.actuate.simulator import interlock_violations, read_pin_log
 from pneu_ros.bags import deserialize, read_bag
-
-FAST = ["frame.thickness=2.5e-3", "frame.offset=2e-3", "frame.edge_length=10e-3", "optimize.max_iterations=1"]
+from fast_design import FAST_DESIGN_OVERRIDES as FAST
 
 
 def test_demo_designs_fabricates_drives_records_and_draws(tmp_path):

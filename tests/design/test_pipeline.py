@@ -11,10 +11,9 @@ from pneu_ros.design.pipeline import PIPELINE_JSON, read_design_inputs, run_desi
 from pneu_ros.design.scenes import Scene, make_scene, write_scene_surfaces
 from pneu_ros.errors import InputError
 from pneu_ros.mesh import read_surface, write_surface
+from fast_design import FAST_DESIGN_OVERRIDES as FAST
 
 # A coarse scene, a coarse frame and two LM iterations: this tests the plumbing, not the optimum.
-FAST = ["frame.thickness=2.5e-3", "frame.offset=2e-3", "frame.edge_length=10e-3", "optimize.max_iterations=1",
-        "optimize.hausdorff_samples=2000"]
 
 
 @pytest.fixture(scope="module")

@@ -20,6 +20,7 @@ from pneu_ros.design.scenes import make_scene, write_scene_surfaces
 
 rclpy = pytest.importorskip("rclpy")  # CI turns a skip into a failure
 from rclpy.node import Node  # noqa: E402
+from fast_design import FAST_DESIGN_OVERRIDES as FAST  # noqa: E402
 
 VENV_BIN = Path(sys.executable).parent
 _domains = itertools.count((os.getpid() * 7) % 60 + 1)
@@ -106,10 +107,6 @@ def ros(tmp_path: Path) -> Iterator[RosHarness]:
 
 # A real design bundle for the node tests: the real pipeline on a coarse scene made by code, with a
 # coarse frame and one optimizer iteration (the nodes' plumbing is tested, not the optimum).
-FAST = ["frame.thickness=2.5e-3", "frame.offset=2e-3", "frame.edge_length=10e-3", "optimize.max_iterations=1",
-        "optimize.hausdorff_samples=2000"]
-
-
 @pytest.fixture(scope="session")
 def scene_files(tmp_path_factory):
     rest, (target,) = write_scene_surfaces(make_scene("cylinder-stretch", coarse=True), tmp_path_factory.mktemp("scene"))
