@@ -133,3 +133,20 @@ def build_params(cls: type[T], values: Mapping[str, Any] | None, section: str) -
             raise InputError(f"config key {section}.{name}: expected {type(default).__name__}, got {value!r}")
         kwargs[name] = value
     return cls(**kwargs)
+
+
+def check_ranges(params: object, section: str, *, positive: Sequence[str] = (),
+                 at_least_one: Sequence[str] = (), non_negative: Sequence[str] = ()) -> None:
+    """Refuse a params dataclass whose named fields are out of range, naming ``section.field``.
+
+    ``positive``: must be > 0 (NaN fails); ``at_least_one``: counts >= 1; ``non_negative``: >= 0.
+
+    Raises:
+        InputError: for the first field out of range.
+    """
+    for names, ok, rule in ((positive, lambda v: v > 0, "> 0"), (at_least_one, lambda v: v >= 1, ">= 1"),
+                            (non_negative, lambda v: v >= 0, ">= 0")):
+        for name in names:
+            value = getattr(params, name)
+            if not ok(value):
+                raise InputError(f"{section}.{name}: must be {rule}, got {value}")

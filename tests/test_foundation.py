@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from pneu_ros.atomic import atomic_directory, atomic_path, write_text_atomic
-from pneu_ros.config import apply_overrides, build_params, load_yaml
+from pneu_ros.config import apply_overrides, build_params, check_ranges, load_yaml
 from pneu_ros.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -67,6 +67,21 @@ def test_build_params_is_strict():
         build_params(_Params, {"length": "6mm"}, "frame")
     with pytest.raises(InputError, match="config key frame.flag: expected bool"):
         build_params(_Params, {"flag": 1}, "frame")
+
+
+@pytest.mark.parametrize("field, value, rule", [("length", 0.0, "> 0"), ("length", float("nan"), "> 0"),
+                                               ("count", 0, ">= 1"), ("margin", -1e-9, ">= 0")])
+def test_check_ranges_names_the_field(field, value, rule):
+    @dataclasses.dataclass(frozen=True)
+    class Params:
+        length: float = 1.0
+        count: int = 1
+        margin: float = 0.0
+
+    params = Params(**{field: value})
+    with pytest.raises(InputError, match=rf"^stage\.{field}: must be {rule}, got "):
+        check_ranges(params, "stage", positive=("length",), at_least_one=("count",), non_negative=("margin",))
+    check_ranges(Params(), "stage", positive=("length",), at_least_one=("count",), non_negative=("margin",))
 
 
 def test_overrides_and_yaml_errors(tmp_path):

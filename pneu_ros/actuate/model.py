@@ -34,6 +34,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..config import check_ranges
 from ..errors import InputError, RefusedError
 
 P_ATM = 101325.0  # Pa
@@ -64,9 +65,8 @@ class CalibrationParams:
     process: str = "isothermal"
 
     def __post_init__(self) -> None:
-        for name in ("sonic_conductance", "exhaust_conductance", "supply_pressure", "temperature"):
-            if not getattr(self, name) > 0:
-                raise InputError(f"calibration.{name}: must be > 0, got {getattr(self, name)!r}")
+        check_ranges(self, "calibration",
+                     positive=("sonic_conductance", "exhaust_conductance", "supply_pressure", "temperature"))
         if not 0 < self.critical_pressure_ratio < 1:
             raise InputError(f"calibration.critical_pressure_ratio: must be in (0, 1), got {self.critical_pressure_ratio!r}")
         if self.dead_volume < 0 or self.valve_dead_time < 0:

@@ -37,6 +37,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ..config import check_ranges
 from ..errors import InputError
 from ._frame_field import SurfaceField, face_frames, smooth_principal_field, tangent_green_strain
 from ._frame_geometry import frame_layer, locate_points, smoothed_vertex_normals
@@ -87,11 +88,8 @@ class FrameParams:
     spacing_search_step: float = 0.05
 
     def __post_init__(self) -> None:
-        for name in ("edge_length", "thickness", "offset", "strut_length_factor", "isotropy_threshold",
-                     "field_fidelity", "length_tolerance"):
-            value = getattr(self, name)
-            if not value > 0:
-                raise InputError(f"frame.{name}: must be > 0, got {value}")
+        check_ranges(self, "frame", positive=("edge_length", "thickness", "offset", "strut_length_factor",
+                                              "isotropy_threshold", "field_fidelity", "length_tolerance"))
         if not self.strut_length_factor < 1:
             raise InputError(f"frame.strut_length_factor: must be < 1, got {self.strut_length_factor}")
         if not self.offset > self.thickness / 2:

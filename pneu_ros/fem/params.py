@@ -6,6 +6,7 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
+from ..config import check_ranges
 from ..errors import InputError
 
 PD_STRATEGIES = ("identity", "project")
@@ -65,9 +66,8 @@ class FemParams:
             raise InputError(f"fem.poisson_ratio: must lie in (-1, 0.5), got {self.poisson_ratio}")
         if not self.newton_tolerance > 0:
             raise InputError(f"fem.newton_tolerance: must be > 0, got {self.newton_tolerance}")
-        for name in ("max_newton_iterations", "max_shift_attempts", "max_line_search_steps", "load_steps"):
-            if getattr(self, name) < 1:
-                raise InputError(f"fem.{name}: must be >= 1, got {getattr(self, name)}")
+        check_ranges(self, "fem", at_least_one=("max_newton_iterations", "max_shift_attempts",
+                                                "max_line_search_steps", "load_steps"))
         if not 0 < self.armijo < 0.5:
             raise InputError(f"fem.armijo: must lie in (0, 0.5), got {self.armijo}")
         if not 0 <= self.max_det_shrink < 1:

@@ -140,6 +140,7 @@ def write_design_bundle(directory: str | os.PathLike[str], problem: DesignProble
         "optimization": {"stop_reason": result.stop_reason, "objective": result.objective,
                          "match_term": result.match_term, "energy_term": result.energy_term,
                          "alpha": params.alpha, "n_unknowns": result.n_unknowns,
+                         "max_pressure": params.max_pressure or None,
                          "indefinite_factorizations": result.indefinite_factorizations},
         "timings": dict(timings or {}, optimization=result.seconds, optimization_cpu=result.cpu_seconds),
         "table1": table1_row(problem, result),

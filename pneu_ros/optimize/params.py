@@ -6,6 +6,7 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
+from ..config import check_ranges
 from ..errors import InputError
 
 INTERPOLATIONS = ("linear", "log-linear")
@@ -96,14 +97,12 @@ class OptimizeParams:
             raise InputError(f"optimize.alpha: must be >= 0, got {self.alpha}")
         if not 0 < self.initial_beta < 1:
             raise InputError(f"optimize.initial_beta: must lie in (0, 1), got {self.initial_beta}")
-        for name in ("max_iterations", "max_rejections", "full_space_groups", "hausdorff_samples",
-                     "trial_newton_iterations", "progress_hausdorff_samples"):
-            if getattr(self, name) < 1:
-                raise InputError(f"optimize.{name}: must be >= 1, got {getattr(self, name)}")
-        for name in ("relative_decrease_tolerance", "gradient_tolerance", "initial_damping", "max_logit_step", "damping_floor", "max_pressure_step", "logit_bound",
-                     "trial_newton_tolerance"):
-            if not getattr(self, name) > 0:
-                raise InputError(f"optimize.{name}: must be > 0, got {getattr(self, name)}")
+        check_ranges(self, "optimize",
+                     at_least_one=("max_iterations", "max_rejections", "full_space_groups", "hausdorff_samples",
+                                   "trial_newton_iterations", "progress_hausdorff_samples"),
+                     positive=("relative_decrease_tolerance", "gradient_tolerance", "initial_damping",
+                               "max_logit_step", "damping_floor", "max_pressure_step", "logit_bound",
+                               "trial_newton_tolerance"))
 
     @classmethod
     def from_config(cls, section: Mapping[str, Any] | None) -> "OptimizeParams":
