@@ -134,11 +134,12 @@ optimize:
   # At p = 0 the rest shape does not depend on beta: the first linearization is taken at this
   # p / E_soft instead (0.1: 101 kPa), and its step accepted only if it lowers the objective.
   probe_pressure: 0.1
-  # Bound on |t|: beta within [sigmoid(-8), sigmoid(8)] = [3.4e-4, 1 - 3.4e-4]. With the linear
-  # law and 2.5 GPa the softest frame group is then 1.85 MPa. A bound of 12 (1.025 MPa) was
-  # measured on the bench's cylinders: the bend improves (Hausdorff 5.8e-3 -> 4.2e-3, 35 -> 46
-  # iterations) but the stretch worsens (3.7e-3 -> 4.4e-3) (benchmarks/README.md).
-  logit_bound: 8.0
+  # Bound on |t| (the paper's sigmoid is unbounded; beyond the bound it is flat and the variable
+  # only stalls the iteration): beta within [sigmoid(-11), sigmoid(11)] = [1.67e-5, 1 - 1.67e-5].
+  # With the linear law and 2.5 GPa the softest frame group is then 1.052 MPa, within 5 % of
+  # E_soft. Measured at the bench's paper size (benchmarks/README.md): 8 (softest 1.85 MPa) misses
+  # the bend's Hausdorff, 10 the bend, 12 and 16 the stretch; 11 meets all four frame rows.
+  logit_bound: 11.0
   # Upper bound on every designed gauge pressure (Pa; 0 = none, as in the paper). Set it to what
   # the rig's regulated supply delivers (config/calibration.yaml supply_pressure), or the design
   # may ask for more than the valve driver can give (it refuses such a target).

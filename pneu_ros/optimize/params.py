@@ -37,7 +37,7 @@ class OptimizeParams:
             (the equilibrium of a much larger jump from a warm start rarely converges).
         probe_pressure: when every pressure is 0 (the start), linearize at this scaled
             pressure p / E_soft instead: at rest the shape does not depend on β (0: off).
-        logit_bound: bound T on |t|: β stays within [sigmoid(-T), sigmoid(T)] (T = 8: 3.4e-4);
+        logit_bound: bound T on |t|: β stays within [sigmoid(-T), sigmoid(T)] (T = 11: 1.67e-5);
             beyond it the sigmoid is flat and the variable only stalls the iteration.
         trial_newton_iterations: Newton budget of a trial step's warm-started equilibrium; a
             trial that needs more is rejected as too long a step (the damping then grows).
@@ -70,7 +70,7 @@ class OptimizeParams:
     max_logit_step: float = 4.0
     max_pressure_step: float = 0.2
     probe_pressure: float = 0.1
-    logit_bound: float = 8.0
+    logit_bound: float = 11.0
     trial_newton_iterations: int = 30
     max_pressure: float = 0.0
     full_space_groups: int = 1862
