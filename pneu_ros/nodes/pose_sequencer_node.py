@@ -3,7 +3,10 @@
 Parameters: ``sequence_file`` (YAML, "" for none), ``autostart`` (bool), ``tick_period`` (s).
 Topics: subscribes ``~/script`` (std_msgs/String, YAML or JSON) and ``/pneu/design``;
 publishes ``/pneu/pose_target``. Services (std_srvs/Trigger): ``~/start``, ``~/stop``,
-``~/pause``, ``~/resume``. The node's clock is used, so ``use_sim_time`` is honoured.
+``~/pause``, ``~/resume``. The node's clock is used, so ``use_sim_time`` is honoured. A start
+waits (answering "waiting for ...") until the clock is valid and something subscribes to
+``/pneu/pose_target``: the targets are volatile, and steps published before DDS has matched a
+subscriber would be lost.
 """
 
 from __future__ import annotations
@@ -36,7 +39,10 @@ class PoseSequencerNode(Node):
         self._player = SequencePlayer()
         self._target_names: tuple[str, ...] = ()
         self._source: PoseSequence | None = None  # as loaded: names re-resolve against every design
-        self._start_pending = False  # asked to start before the (simulated) clock was valid
+        # Asked to start before the (simulated) clock was valid or before anyone subscribed to
+        # the pose targets (they are volatile: published before DDS matched a subscriber, lost).
+        self._start_pending = False
+        self._pending_reason = ""
         self._publisher = self.create_publisher(PoseTarget, topics.POSE_TARGET, qos.COMMANDS)
         self.create_subscription(String, "~/script", self._on_script, qos.COMMANDS)
         self.create_subscription(Design, topics.DESIGN, self._on_design, qos.LATCHED)
@@ -53,13 +59,18 @@ class PoseSequencerNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _start(self) -> None:
-        """Start now, or, under use_sim_time before any /clock arrived (time 0), at the first tick
-        with a valid clock, so that the first clock message does not look like a jump."""
+        """Start now, or at the first tick with a valid clock (under use_sim_time before any
+        /clock arrived, time 0, so that the first clock message does not look like a jump) and a
+        subscriber to the pose targets (so that the first steps are not published into the void)."""
         if self._player.sequence is None:
             self._player.start(0.0)  # raises the "nothing loaded" InputError
         now = self._now()
-        if now <= 0.0:
-            self._start_pending = True
+        reason = ("/clock" if now <= 0.0 else
+                  f"a subscriber of {topics.POSE_TARGET}" if self._publisher.get_subscription_count() == 0 else "")
+        if reason:
+            if not self._start_pending or reason != self._pending_reason:
+                self.get_logger().info(f"start: waiting for {reason}")
+            self._start_pending, self._pending_reason = True, reason
         else:
             self._start_pending = False
             self._player.start(now)
@@ -127,7 +138,7 @@ class PoseSequencerNode(Node):
             try:
                 action()
                 response.success = True
-                response.message = "waiting for /clock" if self._start_pending else self._player.state
+                response.message = f"waiting for {self._pending_reason}" if self._start_pending else self._player.state
             except InputError as exc:
                 response.success, response.message = False, str(exc)
         return response

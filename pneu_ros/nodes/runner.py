@@ -7,6 +7,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
@@ -35,6 +36,12 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -
         executor.add_node(node)
         try:
             executor.spin()
+        except RCLError:
+            # A shutdown (SIGINT/SIGTERM) between the executor's context check and its wait set
+            # surfaces as "context is not valid": that is the shutdown path, not a failure.
+            if rclpy.ok():
+                raise
+            raise ExternalShutdownException() from None
         finally:
             executor.shutdown()
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -32,6 +32,26 @@ def test_sequence_file_plays_and_node_stops_cleanly(ros, tmp_path):
     assert "Traceback" not in ros.log_of(proc)
 
 
+def test_start_waits_for_a_subscriber_so_no_step_is_lost(ros, tmp_path):
+    sequence = tmp_path / "seq.yaml"
+    sequence.write_text("steps:\n  - {index: 0, hold: 0.05}\n  - {target: rest, hold: 0}\n")
+    proc = ros.start("pose_sequencer_node", parameters={"sequence_file": sequence})
+    node = ros.node("starter")
+    client = node.create_client(Trigger, "/pose_sequencer_node/start")
+    assert ros.spin_until(lambda: client.service_is_ready()), ros.log_of(proc)
+    future = client.call_async(Trigger.Request())
+    assert ros.spin_until(lambda: future.done())
+    assert future.result().success
+    assert future.result().message == f"waiting for a subscriber of {topics.POSE_TARGET}"
+    ros.spin_until(lambda: False, timeout=1.0)  # the sequence would be over by now
+    listener = ros.node("late_listener")
+    received: list[PoseTarget] = []
+    listener.create_subscription(PoseTarget, topics.POSE_TARGET, received.append, qos.COMMANDS)
+    assert ros.spin_until(lambda: len(received) >= 2, timeout=10), ros.log_of(proc)
+    assert [(m.step, m.index) for m in received[:2]] == [(0, 0), (1, -1)]
+    assert ros.stop(proc) == 0
+
+
 def test_autostart_plays_a_looping_sequence_without_a_call(ros, tmp_path):
     sequence = tmp_path / "loop.yaml"
     sequence.write_text("loop: true\nsteps:\n  - {index: 0, hold: 0.02}\n  - {index: 1, hold: 0.02}\n")
