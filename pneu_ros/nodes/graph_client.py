@@ -8,8 +8,10 @@ import time
 from collections.abc import Callable
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
 from pneu_msgs.msg import PredictedSurface, ValveCommand, ValveState
@@ -23,10 +25,9 @@ class GraphClient:
 
     def __init__(self, name: str = "pneu_graph_client", domain_id: int | None = None) -> None:
         self.context = rclpy.Context()
-        if domain_id is None:
-            rclpy.init(context=self.context)
-        else:
-            rclpy.init(context=self.context, domain_id=domain_id)
+        # No rclpy signal handlers: the caller (pneu graph, a test) owns Ctrl-C, and handlers
+        # installed for a non-default context would outlive close().
+        rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
         self.node = Node(name, context=self.context)
         self.valve_states: list[ValveState] = []
         self.commands: list[ValveCommand] = []
@@ -51,6 +52,10 @@ class GraphClient:
             self._executor.spin()
         except ExternalShutdownException:
             pass
+        except RCLError:
+            # close() shut the context down between the executor's check and its wait set.
+            if self.context.ok():
+                raise
 
     def wait_until(self, predicate: Callable[[], bool], timeout: float, what: str,
                    check: Callable[[], None] | None = None) -> None:
@@ -89,5 +94,5 @@ class GraphClient:
     def close(self) -> None:
         rclpy.try_shutdown(context=self.context)
         self._thread.join(timeout=5.0)
-        self._executor.shutdown()
+        self._executor.shutdown(timeout_sec=5.0)
         self.node.destroy_node()
