@@ -25,6 +25,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 
 def run(args: argparse.Namespace) -> int:
     import contextlib
+    import signal
     import time
     from pathlib import Path
 
@@ -46,7 +47,14 @@ def run(args: argparse.Namespace) -> int:
     if args.duration is not None and args.duration <= 0:
         raise InputError(f"--duration: must be > 0, got {args.duration}")
 
+    def terminate(_signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt
+
+    # SIGTERM (kill, a supervisor) stops the graph like Ctrl-C: every node is stopped and the valve
+    # driver vents. Otherwise the nodes, in their own sessions, would outlive this process.
+    previous = signal.signal(signal.SIGTERM, terminate)
     with contextlib.ExitStack() as stack:
+        stack.callback(signal.signal, signal.SIGTERM, previous)
         if args.sim:
             from ..actuate.simulator import FirmwareSimulator
 

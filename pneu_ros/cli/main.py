@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -59,6 +60,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if getattr(args, "func", None) is None:
         parser.print_help()
         return 0
+    # Ctrl-C interrupts every command, even when SIGINT came in ignored (a background job of a
+    # non-interactive shell inherits SIG_IGN, and Python keeps an inherited SIG_IGN): `pneu graph`
+    # and `pneu demo` stop and vent on it.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         return int(args.func(args) or 0)
     except PneuError as exc:

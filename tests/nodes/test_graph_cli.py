@@ -16,6 +16,27 @@ def test_graph_starts_all_nodes_and_stops_them_cleanly(ros, tmp_path):
     assert "connected: firmware" in (logs / "valve_driver_node.log").read_text()  # HELLO done on configure
 
 
+def test_graph_stops_every_node_and_vents_on_sigterm(ros, tmp_path):
+    import signal
+
+    logs = tmp_path / "logs"
+    driver_log = logs / "valve_driver_node.log"
+    proc = subprocess.Popen([str(VENV_BIN / "pneu"), "graph", "--port", "emulator://", "--log-dir", str(logs)],
+                            env=ros.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert ros.spin_until(lambda: driver_log.is_file() and "connected: firmware" in driver_log.read_text(),
+                              timeout=60)
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            output = proc.communicate(timeout=60)[0]
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            raise
+    assert "stopped: design_node 0, simulation_node 0, pose_sequencer_node 0, valve_driver_node 0" in output, output
+    assert "exit: vented all chambers" in driver_log.read_text()
+
+
 def test_graph_bad_bundle_is_one_line_exit_2(ros, tmp_path):
     run = subprocess.run([str(VENV_BIN / "pneu"), "graph", "--bundle", str(tmp_path / "nope"), "--log-dir",
                           str(tmp_path / "logs")], env=ros.env, capture_output=True, text=True, timeout=60)
@@ -47,13 +68,20 @@ def test_graph_plays_its_sequence_once_the_driver_is_ready(ros, bundle_dir, tmp_
     node.create_subscription(ValveCommand, topics.VALVE_COMMANDS, commands.append, qos.COMMANDS)
     proc = subprocess.Popen([str(VENV_BIN / "pneu"), "graph", "--params", str(params), "--bundle", str(bundle_dir),
                              "--port", "emulator://", "--sequence", str(sequence), "--log-dir", str(tmp_path / "logs")],
-                            env=ros.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            env=ros.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            # SIGINT ignored, as a background job of a non-interactive shell (CI)
+                            # inherits it: the SIGINT below must stop the graph all the same.
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     try:
         # The sequence is not lost while the simulation node computes the V(p) curves.
         assert ros.spin_until(lambda: len(commands) >= 2, timeout=180)
         assert [c.target_index for c in commands[:2]] == [0, -1]
     finally:
         proc.send_signal(signal.SIGINT)
-        output = proc.communicate(timeout=60)[0]
+        try:
+            output = proc.communicate(timeout=60)[0]
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            raise
     assert proc.returncode == 0, output
     assert "sequence started" in output
