@@ -1,8 +1,19 @@
 """`pneu graph`: the four nodes as processes with config/graph.yaml's parameters."""
 
+import signal
 import subprocess
 
 from conftest import VENV_BIN
+
+
+def _stop(proc: subprocess.Popen, signum: int) -> str:
+    """Send ``signum`` to a running `pneu graph` and return its output; kill it if it hangs."""
+    proc.send_signal(signum)
+    try:
+        return proc.communicate(timeout=60)[0]
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise
 
 
 def test_graph_starts_all_nodes_and_stops_them_cleanly(ros, tmp_path):
@@ -17,8 +28,6 @@ def test_graph_starts_all_nodes_and_stops_them_cleanly(ros, tmp_path):
 
 
 def test_graph_stops_every_node_and_vents_on_sigterm(ros, tmp_path):
-    import signal
-
     logs = tmp_path / "logs"
     driver_log = logs / "valve_driver_node.log"
     proc = subprocess.Popen([str(VENV_BIN / "pneu"), "graph", "--port", "emulator://", "--log-dir", str(logs)],
@@ -27,12 +36,7 @@ def test_graph_stops_every_node_and_vents_on_sigterm(ros, tmp_path):
         assert ros.spin_until(lambda: driver_log.is_file() and "connected: firmware" in driver_log.read_text(),
                               timeout=60)
     finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            output = proc.communicate(timeout=60)[0]
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            raise
+        output = _stop(proc, signal.SIGTERM)
     assert "stopped: design_node 0, simulation_node 0, pose_sequencer_node 0, valve_driver_node 0" in output, output
     assert "exit: vented all chambers" in driver_log.read_text()
 
@@ -46,7 +50,6 @@ def test_graph_bad_bundle_is_one_line_exit_2(ros, tmp_path):
 
 def test_graph_plays_its_sequence_once_the_driver_is_ready(ros, bundle_dir, tmp_path):
     import json
-    import signal
 
     from pneu_msgs.msg import ValveCommand
     from pneu_ros.nodes import qos, topics
@@ -77,11 +80,6 @@ def test_graph_plays_its_sequence_once_the_driver_is_ready(ros, bundle_dir, tmp_
         assert ros.spin_until(lambda: len(commands) >= 2, timeout=180)
         assert [c.target_index for c in commands[:2]] == [0, -1]
     finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            output = proc.communicate(timeout=60)[0]
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            raise
+        output = _stop(proc, signal.SIGINT)
     assert proc.returncode == 0, output
     assert "sequence started" in output
