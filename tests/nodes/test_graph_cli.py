@@ -32,9 +32,12 @@ def test_graph_stops_every_node_and_vents_on_sigterm(ros, tmp_path):
     driver_log = logs / "valve_driver_node.log"
     proc = subprocess.Popen([str(VENV_BIN / "pneu"), "graph", "--port", "emulator://", "--log-dir", str(logs)],
                             env=ros.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    probe = ros.node("probe")
+    nodes = {"design_node", "simulation_node", "pose_sequencer_node", "valve_driver_node"}
     try:
-        assert ros.spin_until(lambda: driver_log.is_file() and "connected: firmware" in driver_log.read_text(),
-                              timeout=60)
+        # Every node up (a signal during a node's imports ends it before it can stop cleanly).
+        assert ros.spin_until(lambda: nodes <= set(probe.get_node_names()) and driver_log.is_file()
+                              and "connected: firmware" in driver_log.read_text(), timeout=60)
     finally:
         output = _stop(proc, signal.SIGTERM)
     assert "stopped: design_node 0, simulation_node 0, pose_sequencer_node 0, valve_driver_node 0" in output, output
