@@ -6,8 +6,8 @@ last Newton factorization, or one new factorization), solve all right-hand sides
 :math:`(J^TJ + \lambda D)\,\delta = -J^Tr` with Marquardt's scaling
 :math:`D = \max(\operatorname{diag}(J^TJ), \epsilon \max\operatorname{diag}(J^TJ))`
 (``damping_floor`` ε). Unknowns are scaled to O(1): logits t for β and p / E_soft for
-pressures. Bounds (|t| <= logit_bound, 0 <= p <= max_pressure) are kept by an active set and a projection, and
-the step limits (``max_logit_step``, ``max_pressure_step``) by raising λ (see
+pressures. Bounds (|t| <= logit_bound, 0 <= p <= max_pressure) are kept by an active set and
+a projection, and the step limits (``max_logit_step``, ``max_pressure_step``) by raising λ (see
 :class:`_StepSolver`). The equilibria at θ+δ are re-solved from the linear prediction
 :math:`x + (\partial x/\partial\theta)\,\delta` (a warm start). A step is accepted only if it
 lowers the objective; otherwise λ grows and the step is recomputed from the same
@@ -226,8 +226,8 @@ class _StepSolver:
 
     Bounds: |t| <= logit_bound (β within [sigmoid(-T), sigmoid(T)]) and
     0 <= gauge pressure <= max_pressure (chambers are inflated, never evacuated, as in the
-    paper; the upper bound, off by default, is what the rig's supply delivers). An unknown at its bound whose
-    gradient pushes it outwards is held (an active set), so that a saturated β, whose curvature
+    paper; the upper bound, off by default, is what the rig's supply delivers). An unknown at
+    its bound whose gradient pushes it outwards is held (an active set), so that a saturated β, whose curvature
     vanishes, neither absorbs the step nor forces the damping up for everyone. Step limits:
     max |δt| <= max_logit_step and max |δq| <= max_pressure_step; a step beyond them is
     shortened by more damping (so it stays a damped Gauss–Newton step), not by rescaling.
