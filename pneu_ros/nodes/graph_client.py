@@ -19,6 +19,9 @@ from pneu_msgs.msg import PredictedSurface, ValveCommand, ValveState
 from ..errors import PneuError
 from . import qos, topics
 
+# Wait this long after a service is discovered before calling it (see call_trigger).
+SERVICE_SETTLE_S = 0.5
+
 
 class GraphClient:
     """Owns an rclpy context and one node spinning in a background thread."""
@@ -80,6 +83,9 @@ class GraphClient:
         client = self.node.create_client(Trigger, service)
         if not client.wait_for_service(timeout_sec=timeout):
             raise PneuError(f"graph: service {service} is not available")
+        # Discovery matches the request path first; a response sent before the response path is
+        # matched is dropped by the middleware ("failed to send response"), so let it match.
+        time.sleep(SERVICE_SETTLE_S)
         future = client.call_async(Trigger.Request())
         deadline = time.monotonic() + timeout
         while not future.done():

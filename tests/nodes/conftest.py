@@ -23,6 +23,8 @@ from rclpy.node import Node  # noqa: E402
 from fast_design import FAST_DESIGN_OVERRIDES as FAST  # noqa: E402
 
 VENV_BIN = Path(sys.executable).parent
+# Spin this long after a service is discovered before calling it (see RosHarness.call).
+SERVICE_SETTLE_S = 0.5
 _domains = itertools.count((os.getpid() * 7) % 60 + 1)
 
 
@@ -56,6 +58,19 @@ class RosHarness:
         proc = subprocess.Popen(args, env=self.env, stdout=log.open("wb"), stderr=subprocess.STDOUT)
         self.processes.append((proc, log))
         return proc
+
+    def call(self, client: Any, request: Any, timeout: float = 20.0) -> Any:
+        """Call a service once it is discovered and return its response (fails on a timeout).
+
+        A client sees the service as soon as its request path is matched; the response path is
+        matched separately, and a response sent before that is dropped by the middleware ("failed
+        to send response"). Spinning a moment after discovery lets it match first.
+        """
+        assert self.spin_until(client.service_is_ready, timeout=timeout), f"service {client.srv_name} not found"
+        self.spin_until(lambda: False, timeout=SERVICE_SETTLE_S)
+        future = client.call_async(request)
+        assert self.spin_until(future.done, timeout=timeout), f"service {client.srv_name} did not answer"
+        return future.result()
 
     def spin_until(self, predicate: Callable[[], bool], timeout: float = 20.0) -> bool:
         deadline = time.monotonic() + timeout

@@ -95,11 +95,7 @@ def test_design_action_cancel_and_bad_input_leave_no_bundle(ros, scene_files, tm
 
 
 def _call(ros, node, srv_type, name, request, timeout=120):
-    client = node.create_client(srv_type, name)
-    assert ros.spin_until(client.service_is_ready, timeout=30), name
-    future = client.call_async(request)
-    assert ros.spin_until(future.done, timeout=timeout), name
-    return future.result()
+    return ros.call(node.create_client(srv_type, name), request, timeout=timeout)
 
 
 def test_simulation_node_serves_shapes_curves_and_predictions(ros, bundle_dir):

@@ -57,10 +57,7 @@ def start_graph(ros, simulator, curves, script):
     assert ros.spin_until(lambda: script_pub.get_subscription_count() > 0 and "ready:" in ros.log_of(driver),
                           timeout=30), ros.log_of(driver)
     script_pub.publish(String(data=json.dumps(script)))
-    start = node.create_client(Trigger, "/pose_sequencer_node/start")
-    assert ros.spin_until(start.service_is_ready)
-    future = start.call_async(Trigger.Request())
-    assert ros.spin_until(future.done) and future.result().success
+    assert ros.call(node.create_client(Trigger, "/pose_sequencer_node/start"), Trigger.Request()).success
     return driver, sequencer, node, commands
 
 
@@ -116,10 +113,11 @@ def test_driver_restart_mid_sequence_vents_then_resumes(ros, simulator, tmp_path
     driver.send_signal(signal.SIGKILL)  # no chance to vent: the firmware's watchdog must
     driver.wait(10)
     killed_at = simulator.sim_time_ms()
-    time.sleep(1.6)
-    events = simulator.pin_events()
     limits = load_hardware_config().limits
     heartbeat_ms = limits.heartbeat_ms
+    # Wait on the firmware's clock, not the wall's: simulated time lags on a busy machine.
+    simulator.wait_sim_time(killed_at + heartbeat_ms + 600)
+    events = simulator.pin_events()
     calibration, curves = load_calibration(), load_volume_curves(curves_path)
     last_frame = max(t for t in simulator.rx_frame_times() if t <= killed_at + 50)
     # The interlocks may hold an exhaust valve shut up to min_off_ms after it last closed (and

@@ -20,10 +20,7 @@ def test_node_starts_declares_parameters_and_stops_on_sigint(ros, executable):
     probe = ros.node("probe")
     assert ros.spin_until(lambda: executable in probe.get_node_names()), ros.log_of(proc)
     client = probe.create_client(ListParameters, f"/{executable}/list_parameters")
-    assert ros.spin_until(client.service_is_ready), ros.log_of(proc)
-    future = client.call_async(ListParameters.Request())
-    assert ros.spin_until(future.done)
-    names = set(future.result().result.names)
+    names = set(ros.call(client, ListParameters.Request()).result.names)
     assert EXPECTED_PARAMETERS[executable] <= names, names
     assert ros.stop(proc) == 0, ros.log_of(proc)
     assert "Traceback" not in ros.log_of(proc)

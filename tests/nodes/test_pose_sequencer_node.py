@@ -21,10 +21,7 @@ def test_sequence_file_plays_and_node_stops_cleanly(ros, tmp_path):
     received: list[PoseTarget] = []
     node.create_subscription(PoseTarget, topics.POSE_TARGET, received.append, qos.COMMANDS)
     client = node.create_client(Trigger, "/pose_sequencer_node/start")
-    assert ros.spin_until(lambda: client.service_is_ready()), ros.log_of(proc)
-    future = client.call_async(Trigger.Request())
-    assert ros.spin_until(lambda: future.done())
-    assert future.result().success
+    assert ros.call(client, Trigger.Request()).success, ros.log_of(proc)
     assert ros.spin_until(lambda: len(received) >= 3, timeout=10), ros.log_of(proc)
     assert [m.index for m in received[:3]] == [1, 0, -1]
     assert [m.step for m in received[:3]] == [0, 1, 2]
@@ -38,11 +35,9 @@ def test_start_waits_for_a_subscriber_so_no_step_is_lost(ros, tmp_path):
     proc = ros.start("pose_sequencer_node", parameters={"sequence_file": sequence})
     node = ros.node("starter")
     client = node.create_client(Trigger, "/pose_sequencer_node/start")
-    assert ros.spin_until(lambda: client.service_is_ready()), ros.log_of(proc)
-    future = client.call_async(Trigger.Request())
-    assert ros.spin_until(lambda: future.done())
-    assert future.result().success
-    assert future.result().message == f"waiting for a subscriber of {topics.POSE_TARGET}"
+    response = ros.call(client, Trigger.Request())
+    assert response.success, ros.log_of(proc)
+    assert response.message == f"waiting for a subscriber of {topics.POSE_TARGET}"
     ros.spin_until(lambda: False, timeout=1.0)  # the sequence would be over by now
     listener = ros.node("late_listener")
     received: list[PoseTarget] = []
@@ -93,11 +88,7 @@ def test_bad_sequence_file_is_one_line_exit_2(ros, tmp_path):
 
 
 def _trigger(ros, node, name):
-    client = node.create_client(Trigger, f"/pose_sequencer_node/{name}")
-    assert ros.spin_until(client.service_is_ready)
-    future = client.call_async(Trigger.Request())
-    assert ros.spin_until(future.done)
-    return future.result()
+    return ros.call(node.create_client(Trigger, f"/pose_sequencer_node/{name}"), Trigger.Request())
 
 
 def test_sim_time_paces_the_holds_and_pause_resume_stop_work(ros, tmp_path):

@@ -30,10 +30,7 @@ def write_curves(path, n_chambers, names=None):
 
 
 def call(ros, client, request):
-    assert ros.spin_until(client.service_is_ready)
-    future = client.call_async(request)
-    assert ros.spin_until(future.done)
-    return future.result()
+    return ros.call(client, request)
 
 
 def test_parameters_tighten_but_never_loosen_the_hardware_limits():
@@ -130,10 +127,7 @@ def test_soak_ten_thousand_pose_steps_none_lost_or_reordered(ros, tmp_path):
     script = {"loop": True, "steps": [{"target": "a", "hold": 0.002}, {"target": "b", "hold": 0.002},
                                       {"target": "rest", "hold": 0.002}]}
     script_pub.publish(String(data=json.dumps(script)))
-    start = node.create_client(Trigger, "/pose_sequencer_node/start")
-    assert ros.spin_until(start.service_is_ready)
-    future = start.call_async(Trigger.Request())
-    assert ros.spin_until(future.done) and future.result().success
+    assert ros.call(node.create_client(Trigger, "/pose_sequencer_node/start"), Trigger.Request()).success
     assert ros.spin_until(lambda: len(commands) >= 10_000, timeout=180), (len(commands), ros.log_of(driver)[-2000:])
     ros.stop(sequencer)
     # None lost, none reordered: the targets cycle a, b, rest without a gap, and the frames'
