@@ -179,6 +179,12 @@ class PoseDriver:
                 self.observer.assume(c, partial)
             self._running[c] = None
 
+    def take_over(self, previous: PoseDriver) -> None:
+        """Continue from ``previous`` (same valves, new design or curves): its pressure estimate
+        and the pulses it sent, which the valves may still be running."""
+        self.observer = previous.observer
+        self._running = list(previous._running)
+
     def link_reset(self) -> None:
         """The board rebooted (port reopened, re-handshake): it vents on boot, so restart from 0 Pa."""
         self.observer.vented()

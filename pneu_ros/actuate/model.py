@@ -66,11 +66,10 @@ class CalibrationParams:
 
     def __post_init__(self) -> None:
         check_ranges(self, "calibration",
-                     positive=("sonic_conductance", "exhaust_conductance", "supply_pressure", "temperature"))
+                     positive=("sonic_conductance", "exhaust_conductance", "supply_pressure", "temperature"),
+                     non_negative=("dead_volume", "valve_dead_time"))
         if not 0 < self.critical_pressure_ratio < 1:
             raise InputError(f"calibration.critical_pressure_ratio: must be in (0, 1), got {self.critical_pressure_ratio!r}")
-        if self.dead_volume < 0 or self.valve_dead_time < 0:
-            raise InputError("calibration.dead_volume and calibration.valve_dead_time: must be >= 0")
         if self.process not in ("isothermal", "adiabatic"):
             raise InputError(f"calibration.process: {self.process!r} is not 'isothermal' or 'adiabatic'")
 

@@ -45,15 +45,14 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -
         finally:
             executor.shutdown()
     except (KeyboardInterrupt, ExternalShutdownException):
-        # Shutting down: a second Ctrl-C must not interrupt the exit path below.
+        pass
+    finally:
+        # Shutting down: a second Ctrl-C must not interrupt the exit path (the valve driver's vent).
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    finally:
         if node is not None:
             on_exit = getattr(node, "on_process_exit", None)
             if on_exit is not None:
-                signal.signal(signal.SIGINT, signal.SIG_IGN)
-                signal.signal(signal.SIGTERM, signal.SIG_IGN)
                 on_exit()
             node.destroy_node()
         rclpy.try_shutdown()

@@ -285,8 +285,7 @@ class ValveDriverNode(LifecycleNode):
             self._driver = PoseDriver(self._client, model, self._table)
             if old is not None:
                 # The valves are still doing what the old driver sent: keep that history.
-                self._driver.observer = old.observer
-                self._driver._running = old._running
+                self._driver.take_over(old)
             self.get_logger().info(f"ready: {len(self._table.chamber_names)} chamber(s), "
                                    f"{len(self._table.target_names)} target(s)")
         except PneuError as exc:

@@ -227,8 +227,8 @@ class _StepSolver:
     Bounds: |t| <= logit_bound (β within [sigmoid(-T), sigmoid(T)]) and
     0 <= gauge pressure <= max_pressure (chambers are inflated, never evacuated, as in the
     paper; the upper bound, off by default, is what the rig's supply delivers). An unknown at
-    its bound whose gradient pushes it outwards is held (an active set), so that a saturated β, whose curvature
-    vanishes, neither absorbs the step nor forces the damping up for everyone. Step limits:
+    its bound whose gradient pushes it outwards is held (an active set), so that a saturated
+    β, whose curvature vanishes, neither absorbs the step nor forces the damping up for everyone. Step limits:
     max |δt| <= max_logit_step and max |δq| <= max_pressure_step; a step beyond them is
     shortened by more damping (so it stays a damped Gauss–Newton step), not by rescaling.
 

@@ -89,12 +89,6 @@ class OptimizeParams:
         if self.interpolation not in INTERPOLATIONS:
             raise InputError(f"optimize.interpolation: {self.interpolation!r} is not one of "
                              f"{', '.join(INTERPOLATIONS)}")
-        if not self.max_pressure >= 0:
-            raise InputError(f"optimize.max_pressure: must be >= 0 Pa gauge (0: no bound), got {self.max_pressure}")
-        if self.probe_pressure < 0:
-            raise InputError(f"optimize.probe_pressure: must be >= 0, got {self.probe_pressure}")
-        if self.alpha < 0:
-            raise InputError(f"optimize.alpha: must be >= 0, got {self.alpha}")
         if not 0 < self.initial_beta < 1:
             raise InputError(f"optimize.initial_beta: must lie in (0, 1), got {self.initial_beta}")
         check_ranges(self, "optimize",
@@ -102,7 +96,8 @@ class OptimizeParams:
                                    "trial_newton_iterations", "progress_hausdorff_samples"),
                      positive=("relative_decrease_tolerance", "gradient_tolerance", "initial_damping",
                                "max_logit_step", "damping_floor", "max_pressure_step", "logit_bound",
-                               "trial_newton_tolerance"))
+                               "trial_newton_tolerance"),
+                     non_negative=("alpha", "probe_pressure", "max_pressure"))
 
     @classmethod
     def from_config(cls, section: Mapping[str, Any] | None) -> "OptimizeParams":

@@ -117,3 +117,15 @@ def test_link_reset_restarts_from_zero():
     transport.open()  # the port reopens: the board resets and vents itself
     again = driver.go_to(0)  # re-handshake before the durations are computed
     assert again.pulses[0].ms == first.pulses[0].ms
+
+
+def test_a_new_driver_takes_over_the_running_pulses():
+    # A new design or new V(p) curves rebuild the driver; the valves keep doing what the old one sent.
+    old, model, clock, transport = make_driver([[20e3, 0.0], [30e3, 0.0]])
+    ms = old.go_to(0).pulses[0].ms
+    step(clock, transport, (ms // 3) / 1000.0)
+    new = PoseDriver(old.client, model, old.table, clock=clock)
+    new.take_over(old)
+    np.testing.assert_array_equal(new.estimate(), old.estimate())
+    assert new.estimate()[0] > 0.0
+    assert new.go_to(1).pulses[0].ms == model.command_ms(0, model.pressure_after(0, 0.0, "inflate", ms // 3), 30e3)[0]

@@ -21,6 +21,7 @@ def test_paper_values_are_the_defaults() -> None:
     ("youngs_modulus_stiff", 1e5, "E_soft < E_stiff"),
     ("interpolation", "cubic", "interpolation"),
     ("alpha", -1.0, "alpha"),
+    ("max_pressure", -1.0, "max_pressure"),
     ("initial_beta", 1.0, "initial_beta"),
     ("max_iterations", 0, "max_iterations"),
     ("poisson_ratio", 0.5, "poisson_ratio"),
