@@ -42,6 +42,23 @@ def firmware_rows() -> list[tuple[str, str, str]]:
         ev = sim.pin_events()
         errors = [abs((b - a) - ms) for c, ms in enumerate(commanded) for a, b in open_intervals(ev, f"c{c}_inflate")]
         rows.append(("pulse duration error, 8 chambers at once (sim)", "<= 1.1 ms", f"max {max(errors) * 1e3:.0f} us"))
+        # STATUS (two ADC reads, a 75-byte reply) is the longest frame to handle: pulses end
+        # while one is being handled. 10 rounds of 8 pulses, polled throughout.
+        rng = np.random.default_rng(7)
+        polled_errors = []
+        for _ in range(10):
+            durations = [int(ms) for ms in rng.integers(5, 150, size=8)]
+            start = sim.sim_time_ms()
+            client.command([PulseCommand(c, "inflate", ms) for c, ms in enumerate(durations)])
+            while sim.sim_time_ms() < start + max(durations) + 60.0:
+                client.status()
+            time.sleep(0.05)
+            ev = sim.pin_events()
+            for c, ms in enumerate(durations):
+                a, b = [iv for iv in open_intervals(ev, f"c{c}_inflate") if iv[0] > start][0]
+                polled_errors.append(abs((b - a) - ms))
+        rows.append(("pulse duration error, 8 chambers, STATUS polled throughout (sim)", "<= 1.1 ms",
+                     f"max {max(polled_errors) * 1e3:.0f} us"))
         client.command([PulseCommand(0, "inflate", 1000)])
         sim.wait_sim_time(sim.sim_time_ms() + limits.heartbeat_ms + 100)
         time.sleep(0.05)

@@ -1,9 +1,10 @@
 /* Valve-array firmware for pneu_ros (paper Sec. 6, Fig. 3): one inflation valve (to the
  * regulated tank) and one exhaust valve (to the atmosphere) per chamber, up to 8 chambers.
  *
- * Everything is non-blocking: loop() reads serial bytes, answers complete frames and steps
- * each chamber's state machine on micros(), so several chambers run timed pulses at once
- * with well under 1 ms of jitter. The safety rules are enforced here and nowhere else:
+ * Everything is non-blocking: loop() reads serial bytes, answers complete frames, hands
+ * replies to the UART a few bytes per pass and steps each chamber's state machine on
+ * micros(), so several chambers run timed pulses at once with well under 1 ms of jitter.
+ * The safety rules are enforced here and nowhere else:
  *   - a chamber never has both valves open (break-before-make gap between them);
  *   - a single pulse is capped; the inflate time between two full vents is budgeted;
  *   - a valve stays closed for a minimum off-time before it reopens;
@@ -93,6 +94,14 @@ static uint16_t last_crc;
 static uint8_t reply[PNEU_MAX_REPLY_PAYLOAD];
 static uint8_t reply_len;
 
+/* The encoded reply (delimiter included) not yet handed to the UART. Writing a whole STATUS
+ * reply at once held the loop for about 0.7 ms (with its CRC and encoding, 1.6 ms, and a
+ * pulse ran up to 1.9 ms long); a few bytes per pass keep a pulse's end on time. No frame is
+ * handled while a reply is pending, so one buffer is enough. */
+#define TX_BYTES_PER_PASS 16
+static uint8_t tx_frame[PNEU_MAX_REPLY_PAYLOAD + PNEU_CRC_LEN + 4];
+static uint8_t tx_len, tx_sent;
+
 /* ---------------------------------------------------------------- valves */
 
 /* µs from t to now; 0 if t is (a few µs) after now, which happens when t was stamped after
@@ -173,6 +182,13 @@ static void chamber_step(Chamber &c, uint32_t now) {
     }
 }
 
+/* Also called between the slow parts of a frame (ADC reads, decoding, encoding), so that no
+ * part of the loop delays a pulse's end by more than a fraction of a millisecond. */
+static void step_chambers(void) {
+    uint32_t now = micros();
+    for (uint8_t i = 0; i < PNEU_N_CHAMBERS; ++i) chamber_step(chambers[i], now);
+}
+
 static void vent_all(void) {
     for (uint8_t i = 0; i < PNEU_N_CHAMBERS; ++i) {
         uint32_t now = micros();
@@ -209,16 +225,17 @@ static void put_u32(uint8_t *p, uint32_t v) {
 }
 static uint16_t get_u16(const uint8_t *p) { return (uint16_t)p[0] | ((uint16_t)p[1] << 8); }
 
+/* Queues the frame; loop() writes it out. */
 static void send_payload(const uint8_t *payload, uint8_t len) {
     uint8_t framed[PNEU_MAX_REPLY_PAYLOAD + PNEU_CRC_LEN];
-    uint8_t encoded[PNEU_MAX_REPLY_PAYLOAD + PNEU_CRC_LEN + 4];
     memcpy(framed, payload, len);
     uint16_t crc = pneu_crc16(payload, len);
     framed[len] = crc >> 8;
     framed[len + 1] = crc & 0xFF;
-    size_t n = pneu_cobs_encode(framed, len + PNEU_CRC_LEN, encoded);
-    Serial.write(encoded, n);
-    Serial.write((uint8_t)0);
+    step_chambers();
+    tx_len = (uint8_t)pneu_cobs_encode(framed, len + PNEU_CRC_LEN, tx_frame);
+    tx_frame[tx_len++] = 0;
+    tx_sent = 0;
 }
 
 static void begin_reply(uint8_t seq, uint8_t type) {
@@ -293,7 +310,10 @@ static void do_status(uint8_t seq, uint32_t now) {
         put_u16(reply + reply_len, chamber_remaining_ms(c, now));
         put_u16(reply + reply_len + 2, c.budget_used_ms > 0xFFFF ? 0xFFFF : (uint16_t)c.budget_used_ms);
         uint16_t raw = 0xFFFF;
-        if (c.sensor_channel >= 0) raw = (uint16_t)analogRead(A0 + c.sensor_channel);
+        if (c.sensor_channel >= 0) {
+            raw = (uint16_t)analogRead(A0 + c.sensor_channel);
+            step_chambers();
+        }
         put_u16(reply + reply_len + 4, raw);
         reply_len += 6;
     }
@@ -381,6 +401,7 @@ static void handle_frame(const uint8_t *encoded, uint8_t len, uint32_t now) {
         return;
     }
     uint8_t seq = payload[1], type = payload[2];
+    step_chambers();
     now = micros();  /* decoding took a while; time the command from here */
     if (payload[0] != PNEU_PROTOCOL_VERSION) {
         nack_unframed(seq, PNEU_REASON_BAD_VERSION);
@@ -459,17 +480,24 @@ void setup() {
 
 void loop() {
     wdt_reset();
+    step_chambers();
     uint32_t now = micros();
-    for (uint8_t i = 0; i < PNEU_N_CHAMBERS; ++i) chamber_step(chambers[i], now);
     if (heartbeat_armed && since(now, last_valid_us) >= limits_us[L_HEARTBEAT]) {
         heartbeat_armed = false;
         ++count_heartbeat_trips;
         fault_flags |= PNEU_FLAG_FAULT_HEARTBEAT;
         vent_all();
     }
-    /* Take a byte only when a full reply fits in the TX buffer: Serial.write must never
-     * block the valve timing. */
-    while (Serial.available() && Serial.availableForWrite() >= PNEU_MAX_REPLY_PAYLOAD + 8) {
+    if (tx_sent < tx_len) {
+        /* Serial.write must never block the valve timing: write only what fits. */
+        uint8_t n = min((uint8_t)(tx_len - tx_sent), (uint8_t)TX_BYTES_PER_PASS);
+        if (Serial.availableForWrite() >= n) {
+            Serial.write(tx_frame + tx_sent, n);
+            tx_sent += n;
+        }
+        return;  // the next frame waits until this reply is out
+    }
+    while (Serial.available()) {
         uint8_t b = (uint8_t)Serial.read();
         if (b != 0) {
             if (rx_len < sizeof rx_buf) rx_buf[rx_len++] = b; else rx_overflow = true;

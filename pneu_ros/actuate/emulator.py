@@ -35,7 +35,7 @@ from .protocol import (
 )
 
 #: The firmware version this emulator follows (protocol.h PNEU_FW_MAJOR/MINOR/PATCH).
-FIRMWARE_VERSION = (1, 0, 0)
+FIRMWARE_VERSION = (1, 0, 1)
 _WDRF = 0x08
 _PORF = 0x01
 

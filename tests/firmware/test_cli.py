@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+from pneu_ros.actuate.emulator import FIRMWARE_VERSION
 from pneu_ros.actuate.simulator import FirmwareSimulator, open_intervals, read_pin_log
 from pneu_ros.cli.main import main
 
@@ -45,7 +46,8 @@ def test_valves_status_pulse_vent(firmware_built, capsys):
         assert main(["valves", "--port", sim.pty_path, "status"]) == 0  # a pty: no settle time
         assert time.monotonic() - t < 1.5
         out = capsys.readouterr().out
-        assert "firmware 1.0.0  protocol 1  chambers 8" in out and out.count("VENTING") == 8
+        version = ".".join(map(str, FIRMWARE_VERSION))
+        assert f"firmware {version}  protocol 1  chambers 8" in out and out.count("VENTING") == 8
         assert main(["valves", "--port", sim.pty_path, "--settle", "0", "pulse", "1", "inflate", "9999"]) == 2
         assert "PULSE_CAP" in capsys.readouterr().err
         assert main(["valves", "--port", sim.pty_path, "--settle", "0", "pulse", "1", "exhaust", "30"]) == 0

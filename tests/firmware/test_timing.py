@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from pneu_ros.actuate.protocol import PulseCommand
@@ -54,6 +55,27 @@ def test_repeated_pulse_durations(device, ms):
     assert len(intervals) == 3
     for a, b in intervals:
         assert abs((b - a) - ms) <= TOLERANCE_MS
+
+
+def test_pulses_end_on_time_while_status_is_polled(device):
+    """A STATUS request (two ADC reads, a 75-byte reply) is the longest frame to handle: pulses
+    must still end within the tolerance when one is being handled as they end."""
+    sim, client, _ = device
+    rng = np.random.default_rng(7)
+    commanded = []
+    for _ in range(3):
+        durations = [int(ms) for ms in rng.integers(5, 150, size=8)]
+        client.command([PulseCommand(c, "inflate", ms) for c, ms in enumerate(durations)])
+        commanded.append(durations)
+        until = sim.sim_time_ms() + max(durations) + TEST_LIMITS.min_off_ms + 10.0
+        while sim.sim_time_ms() < until:
+            client.status()
+    ev = settle_log(sim)
+    for c in range(8):
+        intervals = open_intervals(ev, f"c{c}_inflate")
+        assert len(intervals) == 3, (c, intervals)
+        for (a, b), durations in zip(intervals, commanded):
+            assert abs((b - a) - durations[c]) <= TOLERANCE_MS, (c, durations[c], b - a)
 
 
 def test_status_reports_sensor_pressure(firmware_built):

@@ -1,7 +1,9 @@
 """The node graph against the real firmware in simavr: the valve pins follow the sequence.
 
 pose_sequencer_node → valve_driver_node → the firmware on a pty; the firmware's pin log,
-on the simulated clock, is the ground truth.
+on the simulated clock, is the ground truth. The sequencer runs on that clock too (/clock from
+the simulator, ``use_sim_time``): on a loaded machine simulated time falls behind the wall
+clock, and holds timed on the wall would shrink on the firmware's clock.
 """
 
 from __future__ import annotations
@@ -12,6 +14,8 @@ import signal
 import time
 
 import pytest
+from builtin_interfaces.msg import Time
+from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
@@ -43,11 +47,24 @@ def simulator(firmware, tmp_path):
         sim.cleanup()
 
 
+def publish_firmware_clock(node, simulator, period_s=0.005):
+    """/clock from the simulator's clock file while the test spins (a stalled clock only
+    delays the sequence)."""
+    clock = node.create_publisher(Clock, "/clock", 10)
+
+    def publish() -> None:
+        ns = int(round(simulator.sim_time_ms() * 1e6))
+        clock.publish(Clock(clock=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)))
+
+    node.create_timer(period_s, publish)
+
+
 def start_graph(ros, simulator, curves, script):
     driver = ros.start("valve_driver_node", parameters={"port": simulator.pty_path, "autostart": True,
                                                         "volume_curves": curves})
-    sequencer = ros.start("pose_sequencer_node")
+    sequencer = ros.start("pose_sequencer_node", parameters={"use_sim_time": True})
     node = ros.node("graph_test")
+    publish_firmware_clock(node, simulator)
     design_pub = node.create_publisher(Design, topics.DESIGN, qos.LATCHED)
     design_pub.publish(Design(chamber_names=["chamber_0", "chamber_1"], target_names=["a", "b"],
                               pressures=[p for row in PRESSURES for p in row]))
@@ -130,9 +147,14 @@ def test_driver_restart_mid_sequence_vents_then_resumes(ros, simulator, tmp_path
     for chamber in range(8):
         assert state.get(f"c{chamber}_exhaust") == 1, f"chamber {chamber} not venting {heartbeat_ms} ms after the link went quiet"
         assert state.get(f"c{chamber}_inflate", 0) == 0, f"chamber {chamber} still inflating"
+    # Paused while the new driver connects: a target that arrives during its connect is applied
+    # once it is connected, and the next step would cut that pulse short.
+    assert ros.call(node.create_client(Trigger, "/pose_sequencer_node/pause"), Trigger.Request()).success
     before = len(commands)
     restarted = ros.start("valve_driver_node", parameters={"port": simulator.pty_path, "autostart": True,
                                                            "volume_curves": curves_path})
+    assert ros.spin_until(lambda: "ready:" in ros.log_of(restarted), timeout=30), ros.log_of(restarted)
+    assert ros.call(node.create_client(Trigger, "/pose_sequencer_node/resume"), Trigger.Request()).success
     assert ros.spin_until(lambda: len(commands) >= before + 2, timeout=30), ros.log_of(restarted)
     ros.spin_until(lambda: False, timeout=1.0)
     events = simulator.pin_events()
