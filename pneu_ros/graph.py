@@ -52,7 +52,7 @@ class GraphSpec:
                 raise InputError(f"{path}: {node!r} is not a node section with ros__parameters")
         for node, params in (overrides or {}).items():
             declared = data.get(node, {}).get("ros__parameters", {})
-            unknown = sorted(set(params) - set(declared))
+            unknown = sorted(set(params) - set(declared) - {"use_sim_time"})  # every node has it
             if unknown:
                 raise InputError(f"{path}: {node} has no parameter {', '.join(unknown)}")
         return cls(params_file=path, overrides=dict(overrides or {}), nodes=nodes)

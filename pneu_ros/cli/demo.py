@@ -148,7 +148,8 @@ def drive_graph(bundle: Path, sequence: Path, n_steps: int, hold: float, out: Pa
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     overrides: dict[str, dict[str, Any]] = {
         "design_node": {"bundle_path": str(bundle)}, "simulation_node": {"bundle_path": str(bundle)},
-        "pose_sequencer_node": {"sequence_file": str(sequence), "autostart": False},
+        # On the firmware's clock (published below): simulated time lags the wall on a busy machine.
+        "pose_sequencer_node": {"sequence_file": str(sequence), "autostart": False, "use_sim_time": True},
         "valve_driver_node": {"autostart": True}}
     # The tank is simulated too: regulate it above the design's highest pressure, since the driver
     # refuses a target above its supply. On a real rig the regulator's setting is the limit.
@@ -163,6 +164,7 @@ def drive_graph(bundle: Path, sequence: Path, n_steps: int, hold: float, out: Pa
             recorder = subprocess.Popen([str(Path(sys.executable).parent / "pneu"), "bag", "record", *RECORDED_TOPICS,
                                          "-o", str(bag)], env=env, stdout=bag_log, stderr=subprocess.STDOUT)
             client = GraphClient(domain_id=domain)
+            client.publish_clock(lambda: simulator.sim_time_ms() / 1000.0)
             try:
                 with GraphProcesses(spec, logs, env=env) as graph:
                     say("graph started; waiting for the valve driver's V(p) curves from the simulation node")

@@ -12,6 +12,7 @@ from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
 from pneu_msgs.msg import PredictedSurface, ValveCommand, ValveState
@@ -59,6 +60,20 @@ class GraphClient:
             # close() shut the context down between the executor's check and its wait set.
             if self.context.ok():
                 raise
+
+    def publish_clock(self, now_s: Callable[[], float], period_s: float = 0.005) -> None:
+        """Publish ``now_s()`` (s) on /clock every ``period_s`` s of wall time, so that nodes with
+        ``use_sim_time`` follow that clock (the firmware simulator's, which falls behind the wall
+        clock on a loaded machine)."""
+        publisher = self.node.create_publisher(Clock, "/clock", 10)
+
+        def publish() -> None:
+            ns = int(round(now_s() * 1e9))
+            msg = Clock()
+            msg.clock.sec, msg.clock.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+            publisher.publish(msg)
+
+        self.node.create_timer(period_s, publish)
 
     def wait_until(self, predicate: Callable[[], bool], timeout: float, what: str,
                    check: Callable[[], None] | None = None) -> None:

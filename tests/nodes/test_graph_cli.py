@@ -86,3 +86,42 @@ def test_graph_plays_its_sequence_once_the_driver_is_ready(ros, bundle_dir, tmp_
         output = _stop(proc, signal.SIGINT)
     assert proc.returncode == 0, output
     assert "sequence started" in output
+
+
+def test_graph_sim_times_the_sequence_on_the_firmware_clock(ros, bundle_dir, tmp_path):
+    import json
+
+    from pneu_msgs.msg import PoseTarget
+    from pneu_ros.actuate.simulator import open_intervals, read_pin_log
+    from pneu_ros.config import config_path
+    from pneu_ros.nodes import qos, topics
+    from pneu_ros.optimize.bundle import load_design_bundle
+
+    bundle = load_design_bundle(bundle_dir)
+    sequence = tmp_path / "seq.yaml"
+    sequence.write_text(json.dumps({"steps": [{"target": bundle.target_names[0], "hold": 0.4},
+                                              {"target": "rest", "hold": 0.4}]}))
+    params = tmp_path / "graph.yaml"
+    params.write_text(config_path("graph.yaml").read_text().replace(
+        "supply_pressure: 0.0", f"supply_pressure: {1.25 * float(bundle.pressures.max()):.1f}"))
+    node = ros.node("listener")
+    targets: list[PoseTarget] = []
+    node.create_subscription(PoseTarget, topics.POSE_TARGET, targets.append, qos.COMMANDS)
+    pins = tmp_path / "pins.csv"
+    proc = subprocess.Popen([str(VENV_BIN / "pneu"), "graph", "--params", str(params), "--bundle", str(bundle_dir),
+                             "--sim", "--pin-log", str(pins), "--sequence", str(sequence),
+                             "--log-dir", str(tmp_path / "logs")],
+                            env=ros.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert ros.spin_until(lambda: len(targets) >= 2, timeout=180)
+        ros.spin_until(lambda: False, timeout=1.0)
+    finally:
+        output = _stop(proc, signal.SIGINT)
+    assert proc.returncode == 0, output
+    # Stamped on the firmware's clock, which starts at its boot (the wall clock is ~1.8e9 s) ...
+    stamps = [t.header.stamp.sec + t.header.stamp.nanosec * 1e-9 for t in targets[:2]]
+    assert 0.0 < stamps[0] < 600.0, stamps
+    # ... and the hold is timed on it: steps are due at multiples of the hold from the start, and
+    # each is stamped at the poll that finds it due (every 5 ms, on a clock updated every 5 ms).
+    assert abs(stamps[1] - stamps[0] - 0.4) <= 0.03, stamps
+    assert open_intervals(read_pin_log(pins), "c0_inflate") or open_intervals(read_pin_log(pins), "c0_exhaust")
