@@ -51,24 +51,29 @@ def test_graph_bad_bundle_is_one_line_exit_2(ros, tmp_path):
     assert not (tmp_path / "logs").exists()
 
 
-def test_graph_plays_its_sequence_once_the_driver_is_ready(ros, bundle_dir, tmp_path):
+def _sequence_and_params(bundle_dir, tmp_path, hold: float):
+    """A two-step sequence (the design's first target, then rest) and a graph.yaml whose tank is
+    regulated above the design's pressures (the driver refuses a target above its supply)."""
     import json
 
-    from pneu_msgs.msg import ValveCommand
-    from pneu_ros.nodes import qos, topics
+    from pneu_ros.config import config_path
     from pneu_ros.optimize.bundle import load_design_bundle
 
     bundle = load_design_bundle(bundle_dir)
     sequence = tmp_path / "seq.yaml"
-    sequence.write_text(json.dumps({"steps": [{"target": bundle.target_names[0], "hold": 0.3},
-                                              {"target": "rest", "hold": 0.3}]}))
+    sequence.write_text(json.dumps({"steps": [{"target": bundle.target_names[0], "hold": hold},
+                                              {"target": "rest", "hold": hold}]}))
     params = tmp_path / "graph.yaml"
-    # The emulated tank is regulated above the design's pressures (the driver refuses more than supply).
-    from pneu_ros.config import config_path
+    params.write_text(config_path("graph.yaml").read_text().replace(
+        "supply_pressure: 0.0", f"supply_pressure: {1.25 * float(bundle.pressures.max()):.1f}"))
+    return sequence, params
 
-    text = config_path("graph.yaml").read_text().replace(
-        "supply_pressure: 0.0", f"supply_pressure: {1.25 * float(bundle.pressures.max()):.1f}")
-    params.write_text(text)
+
+def test_graph_plays_its_sequence_once_the_driver_is_ready(ros, bundle_dir, tmp_path):
+    from pneu_msgs.msg import ValveCommand
+    from pneu_ros.nodes import qos, topics
+
+    sequence, params = _sequence_and_params(bundle_dir, tmp_path, 0.3)
     node = ros.node("listener")
     commands: list[ValveCommand] = []
     node.create_subscription(ValveCommand, topics.VALVE_COMMANDS, commands.append, qos.COMMANDS)
@@ -89,21 +94,11 @@ def test_graph_plays_its_sequence_once_the_driver_is_ready(ros, bundle_dir, tmp_
 
 
 def test_graph_sim_times_the_sequence_on_the_firmware_clock(ros, bundle_dir, tmp_path):
-    import json
-
     from pneu_msgs.msg import PoseTarget
     from pneu_ros.actuate.simulator import open_intervals, read_pin_log
-    from pneu_ros.config import config_path
     from pneu_ros.nodes import qos, topics
-    from pneu_ros.optimize.bundle import load_design_bundle
 
-    bundle = load_design_bundle(bundle_dir)
-    sequence = tmp_path / "seq.yaml"
-    sequence.write_text(json.dumps({"steps": [{"target": bundle.target_names[0], "hold": 0.4},
-                                              {"target": "rest", "hold": 0.4}]}))
-    params = tmp_path / "graph.yaml"
-    params.write_text(config_path("graph.yaml").read_text().replace(
-        "supply_pressure: 0.0", f"supply_pressure: {1.25 * float(bundle.pressures.max()):.1f}"))
+    sequence, params = _sequence_and_params(bundle_dir, tmp_path, 0.4)
     node = ros.node("listener")
     targets: list[PoseTarget] = []
     node.create_subscription(PoseTarget, topics.POSE_TARGET, targets.append, qos.COMMANDS)
