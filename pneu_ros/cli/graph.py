@@ -4,10 +4,6 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable
-from typing import TYPE_CHECKING
-
-if TYPE_CHECKING:
-    from ..nodes.graph_client import GraphClient
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -59,7 +55,6 @@ def run(args: argparse.Namespace) -> int:
     previous = signal.signal(signal.SIGTERM, terminate)
     with contextlib.ExitStack() as stack:
         stack.callback(signal.signal, signal.SIGTERM, previous)
-        client = None
         if args.sim:
             from ..actuate.simulator import FirmwareSimulator
             from ..nodes.graph_client import GraphClient
@@ -69,9 +64,9 @@ def run(args: argparse.Namespace) -> int:
             # The holds are timed on the firmware's clock: it falls behind the wall clock when
             # the machine is busy, and holds timed on the wall would shrink for the firmware.
             overrides.setdefault("pose_sequencer_node", {})["use_sim_time"] = True
-            client = GraphClient("pneu_graph")
-            stack.callback(client.close)
-            client.publish_clock(lambda: simulator.sim_time_ms() / 1000.0)
+            clock = GraphClient("pneu_graph_clock", listen=False)
+            stack.callback(clock.close)
+            clock.publish_clock(lambda: simulator.sim_time_ms() / 1000.0)
             print(f"firmware in simavr on {simulator.pty_path}; /clock follows its simulated time")
         elif args.port:
             overrides["valve_driver_node"]["port"] = args.port
@@ -86,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
 
         try:
             if args.sequence:
-                start_sequence_when_ready(running, client)
+                start_sequence_when_ready(running)
             while running():
                 time.sleep(0.2)
         except KeyboardInterrupt:
@@ -96,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     return 0 if all(code == 0 for code in codes.values()) else 1
 
 
-def start_sequence_when_ready(running: Callable[[], bool], client: GraphClient | None = None) -> None:
+def start_sequence_when_ready(running: Callable[[], bool]) -> None:
     """Start the pose sequencer once the valve driver has a design and its V(p) curves.
 
     Pose targets are volatile, so a sequence started before the driver is ready would be lost;
@@ -105,9 +100,7 @@ def start_sequence_when_ready(running: Callable[[], bool], client: GraphClient |
     from ..errors import PneuError
     from ..nodes.graph_client import GraphClient
 
-    own = client is None
-    if client is None:
-        client = GraphClient("pneu_graph_starter")
+    client = GraphClient("pneu_graph_starter")
     try:
         print("waiting for the valve driver (design and V(p) curves) before starting the sequence")
         while running():
@@ -119,5 +112,4 @@ def start_sequence_when_ready(running: Callable[[], bool], client: GraphClient |
             print("sequence started")
             return
     finally:
-        if own:
-            client.close()
+        client.close()

@@ -8,10 +8,11 @@ import time
 from collections.abc import Callable
 
 import rclpy
-from rclpy._rclpy_pybind11 import RCLError
+from rclpy._rclpy_pybind11 import InvalidHandle, RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
@@ -25,9 +26,14 @@ SERVICE_SETTLE_S = 0.5
 
 
 class GraphClient:
-    """Owns an rclpy context and one node spinning in a background thread."""
+    """Owns an rclpy context and one node spinning in a background thread.
 
-    def __init__(self, name: str = "pneu_graph_client", domain_id: int | None = None) -> None:
+    ``listen`` subscribes to the valve states, valve commands and predicted surfaces and keeps
+    every message (for a demo or a test); a long-lived client that only publishes the clock or
+    calls services passes False, so that it does not accumulate them.
+    """
+
+    def __init__(self, name: str = "pneu_graph_client", domain_id: int | None = None, listen: bool = True) -> None:
         self.context = rclpy.Context()
         # No rclpy signal handlers: the caller (pneu graph, a test) owns Ctrl-C, and handlers
         # installed for a non-default context would outlive close().
@@ -37,9 +43,13 @@ class GraphClient:
         self.commands: list[ValveCommand] = []
         self.surfaces: list[PredictedSurface] = []
         self._lock = threading.Lock()
-        self.node.create_subscription(ValveState, topics.VALVE_STATE, self._keep(self.valve_states), qos.STATE)
-        self.node.create_subscription(ValveCommand, topics.VALVE_COMMANDS, self._keep(self.commands), qos.COMMANDS)
-        self.node.create_subscription(PredictedSurface, topics.PREDICTED_SURFACE, self._keep(self.surfaces), qos.STATE)
+        self._timers: list[Timer] = []
+        if listen:
+            self.node.create_subscription(ValveState, topics.VALVE_STATE, self._keep(self.valve_states), qos.STATE)
+            self.node.create_subscription(ValveCommand, topics.VALVE_COMMANDS, self._keep(self.commands),
+                                          qos.COMMANDS)
+            self.node.create_subscription(PredictedSurface, topics.PREDICTED_SURFACE, self._keep(self.surfaces),
+                                          qos.STATE)
         self._executor = SingleThreadedExecutor(context=self.context)
         self._executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, daemon=True)
@@ -71,9 +81,14 @@ class GraphClient:
             ns = int(round(now_s() * 1e9))
             msg = Clock()
             msg.clock.sec, msg.clock.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
-            publisher.publish(msg)
+            try:
+                publisher.publish(msg)
+            except InvalidHandle:
+                # close() shut the context down while this callback ran.
+                if self.context.ok():
+                    raise
 
-        self.node.create_timer(period_s, publish)
+        self._timers.append(self.node.create_timer(period_s, publish))
 
     def wait_until(self, predicate: Callable[[], bool], timeout: float, what: str,
                    check: Callable[[], None] | None = None) -> None:
@@ -113,6 +128,8 @@ class GraphClient:
         return response.message
 
     def close(self) -> None:
+        for timer in self._timers:
+            timer.cancel()
         rclpy.try_shutdown(context=self.context)
         self._thread.join(timeout=5.0)
         self._executor.shutdown(timeout_sec=5.0)

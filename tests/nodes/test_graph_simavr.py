@@ -14,8 +14,6 @@ import signal
 import time
 
 import pytest
-from builtin_interfaces.msg import Time
-from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
@@ -26,6 +24,7 @@ from pneu_ros.actuate.hardware import load_calibration, load_hardware_config
 from pneu_ros.actuate.model import InflationModel, simulate
 from pneu_ros.actuate.simulator import FirmwareSimulator, build_firmware, open_intervals
 from pneu_ros.actuate.transport import SerialTransport
+from pneu_ros.nodes.graph_client import GraphClient
 from pneu_ros.nodes import qos, topics
 
 from test_valve_driver_node import write_curves
@@ -47,16 +46,15 @@ def simulator(firmware, tmp_path):
         sim.cleanup()
 
 
-def publish_firmware_clock(node, simulator, period_s=0.005):
-    """/clock from the simulator's clock file while the test spins (a stalled clock only
-    delays the sequence)."""
-    clock = node.create_publisher(Clock, "/clock", 10)
-
-    def publish() -> None:
-        ns = int(round(simulator.sim_time_ms() * 1e6))
-        clock.publish(Clock(clock=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)))
-
-    node.create_timer(period_s, publish)
+@pytest.fixture
+def firmware_clock(ros, simulator):
+    """/clock from the simulator's clock, as `pneu graph --sim` publishes it."""
+    clock = GraphClient("firmware_clock", domain_id=ros.domain_id, listen=False)
+    clock.publish_clock(lambda: simulator.sim_time_ms() / 1000.0)
+    try:
+        yield clock
+    finally:
+        clock.close()
 
 
 def start_graph(ros, simulator, curves, script):
@@ -64,7 +62,6 @@ def start_graph(ros, simulator, curves, script):
                                                         "volume_curves": curves})
     sequencer = ros.start("pose_sequencer_node", parameters={"use_sim_time": True})
     node = ros.node("graph_test")
-    publish_firmware_clock(node, simulator)
     design_pub = node.create_publisher(Design, topics.DESIGN, qos.LATCHED)
     design_pub.publish(Design(chamber_names=["chamber_0", "chamber_1"], target_names=["a", "b"],
                               pressures=[p for row in PRESSURES for p in row]))
@@ -78,7 +75,7 @@ def start_graph(ros, simulator, curves, script):
     return driver, sequencer, node, commands
 
 
-def test_valve_pins_follow_the_sequence_pressures(ros, simulator, tmp_path):
+def test_valve_pins_follow_the_sequence_pressures(ros, simulator, firmware_clock, tmp_path):
     curves_path = write_curves(tmp_path / "curves.json", 2)
     # Each rest is held past the 1.5 s full vent, so every command is one valve opening.
     script = {"steps": [{"target": "a", "hold": 0.7}, {"target": "b", "hold": 0.7}, {"target": "rest", "hold": 1.8},
@@ -122,7 +119,7 @@ def test_valve_pins_follow_the_sequence_pressures(ros, simulator, tmp_path):
                 assert pressure == pytest.approx(target, rel=0.03), (chamber, command.target_index)
 
 
-def test_driver_restart_mid_sequence_vents_then_resumes(ros, simulator, tmp_path):
+def test_driver_restart_mid_sequence_vents_then_resumes(ros, simulator, firmware_clock, tmp_path):
     curves_path = write_curves(tmp_path / "curves.json", 2)
     script = {"loop": True, "steps": [{"target": "a", "hold": 0.5}, {"target": "b", "hold": 0.5}]}
     driver, sequencer, node, commands = start_graph(ros, simulator, curves_path, script)
