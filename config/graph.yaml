@@ -10,7 +10,7 @@ pose_sequencer_node:
   ros__parameters:
     sequence_file: ""
     autostart: false               # `pneu graph --sequence` starts it once the valve driver is ready
-    tick_period: 0.005
+    tick_period: 0.05               # s, longest between polls; steps are polled for when due
 valve_driver_node:
   ros__parameters:
     port: ""                       # pyserial URL, a simulator pty, or emulator://

@@ -204,6 +204,10 @@ class SequencePlayer:
             self._next_time += now - self._paused_at
             self.state = "playing"
 
+    def next_due(self) -> float | None:
+        """When the next step is due (on the caller's clock, s), or None unless playing."""
+        return self._next_time if self.state == "playing" and self.sequence is not None else None
+
     def poll(self, now: float) -> list[StepEvent]:
         """Every step due at or before ``now`` since the last poll, in order."""
         events: list[StepEvent] = []

@@ -1,6 +1,7 @@
 """pose_sequencer_node: plays pose sequences and publishes PoseTarget on /pneu/pose_target.
 
-Parameters: ``sequence_file`` (YAML, "" for none), ``autostart`` (bool), ``tick_period`` (s).
+Parameters: ``sequence_file`` (YAML, "" for none), ``autostart`` (bool), ``tick_period`` (s, the
+longest time between two polls of the sequence; a step is polled for when it is due).
 Topics: subscribes ``~/script`` (std_msgs/String, YAML or JSON) and ``/pneu/design``;
 publishes ``/pneu/pose_target``. Services (std_srvs/Trigger): ``~/start``, ``~/stop``,
 ``~/pause``, ``~/resume``. The node's clock is used, so ``use_sim_time`` is honoured. A start
@@ -27,14 +28,18 @@ from . import qos, topics
 from .runner import run_node
 
 
+# Shortest poll period (s): a step due sooner is polled for after this.
+MIN_TICK_S = 0.0005
+
+
 class PoseSequencerNode(Node):
     def __init__(self) -> None:
         super().__init__("pose_sequencer_node")
         self.declare_parameter("sequence_file", "", ParameterDescriptor(description="YAML sequence to load at start"))
         self.declare_parameter("autostart", False, ParameterDescriptor(description="start playing once loaded"))
-        self.declare_parameter("tick_period", 0.005, ParameterDescriptor(
-            description="s between polls of the sequence", floating_point_range=[
-                FloatingPointRange(from_value=0.0005, to_value=1.0)]))
+        self.declare_parameter("tick_period", 0.05, ParameterDescriptor(
+            description="longest s between polls of the sequence (a step is polled for when it is due)",
+            floating_point_range=[FloatingPointRange(from_value=MIN_TICK_S, to_value=1.0)]))
         self._lock = threading.Lock()
         self._player = SequencePlayer()
         self._target_names: tuple[str, ...] = ()
@@ -53,7 +58,19 @@ class PoseSequencerNode(Node):
             self._load(load_sequence(path), "replace")
             if self.get_parameter("autostart").value:
                 self._start()
-        self.create_timer(self.get_parameter("tick_period").value, self._tick)
+        self._tick_period = float(self.get_parameter("tick_period").value)
+        self._timer = self.create_timer(self._tick_period, self._tick)
+        self._schedule()
+
+    def _schedule(self) -> None:
+        """Poll next when the next step is due or after tick_period, whichever is sooner: steps
+        start on time without polling the sequence hundreds of times a second."""
+        period = self._tick_period
+        due = self._player.next_due()
+        if due is not None:
+            period = min(period, max(due - self._now(), MIN_TICK_S))
+        self._timer.timer_period_ns = int(period * 1e9)
+        self._timer.reset()
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -113,6 +130,7 @@ class PoseSequencerNode(Node):
                 self.get_logger().info(f"script: {mode} with {len(sequence.steps)} step(s)")
             except InputError as exc:
                 self.get_logger().error(str(exc))
+            self._schedule()
 
     def _tick(self) -> None:
         with self._lock:
@@ -132,6 +150,7 @@ class PoseSequencerNode(Node):
                 msg.step = event.step_number
                 msg.hold_s = event.step.hold_s
                 self._publisher.publish(msg)
+            self._schedule()
 
     def _trigger(self, response: Trigger.Response, action) -> Trigger.Response:  # type: ignore[no-untyped-def]
         with self._lock:
@@ -141,6 +160,7 @@ class PoseSequencerNode(Node):
                 response.message = f"waiting for {self._pending_reason}" if self._start_pending else self._player.state
             except InputError as exc:
                 response.success, response.message = False, str(exc)
+            self._schedule()
         return response
 
     def _srv_start(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:

@@ -84,6 +84,26 @@ def test_pause_shifts_the_schedule_and_stop_halts():
     assert player.poll(300.0) == []
 
 
+def test_next_due_follows_play_pause_and_the_end():
+    seq, _ = parse_sequence({"steps": [{"index": 0, "hold": 1.0}, {"index": 1, "hold": 2.0}]})
+    player = SequencePlayer()
+    assert player.next_due() is None
+    player.load(seq)
+    assert player.next_due() is None  # loaded, not started
+    player.start(10.0)
+    assert player.next_due() == 10.0
+    player.poll(10.0)
+    assert player.next_due() == pytest.approx(11.0)
+    player.pause(10.5)
+    assert player.next_due() is None
+    player.resume(12.5)
+    assert player.next_due() == pytest.approx(13.0)
+    player.poll(13.0)
+    assert player.next_due() == pytest.approx(15.0)  # the end of the last hold
+    player.poll(15.0)
+    assert player.state == "finished" and player.next_due() is None
+
+
 def test_append_extends_a_running_sequence_and_replace_restarts_numbering():
     player = SequencePlayer()
     first, _ = parse_sequence({"steps": [{"index": 0, "hold": 1.0}]})

@@ -60,6 +60,22 @@ def test_autostart_plays_a_looping_sequence_without_a_call(ros, tmp_path):
     assert all(m.index == m.step % 2 for m in received)
 
 
+def test_steps_start_on_time_between_slow_polls(ros, tmp_path):
+    """tick_period bounds the time between polls; a step is polled for when it is due."""
+    sequence = tmp_path / "seq.yaml"
+    sequence.write_text("steps:\n" + "".join(f"  - {{index: {k % 2}, hold: 0.12}}\n" for k in range(4)))
+    proc = ros.start("pose_sequencer_node", parameters={"sequence_file": sequence, "tick_period": 1.0})
+    node = ros.node("listener")
+    received: list[PoseTarget] = []
+    node.create_subscription(PoseTarget, topics.POSE_TARGET, received.append, qos.COMMANDS)
+    assert ros.call(node.create_client(Trigger, "/pose_sequencer_node/start"), Trigger.Request()).success
+    assert ros.spin_until(lambda: len(received) >= 4, timeout=10), ros.log_of(proc)
+    stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in received[:4]])
+    # Polled every 1 s, the steps would be 1 s apart; each is published when due (0.12 s holds).
+    assert np.all(np.abs(np.diff(stamps) - 0.12) <= 0.03), np.diff(stamps)
+    assert ros.stop(proc) == 0
+
+
 def test_script_over_topic_resolves_names_from_the_design(ros):
     proc = ros.start("pose_sequencer_node", parameters={"autostart": True})
     node = ros.node("scripter")
