@@ -20,9 +20,7 @@ from pneu_msgs.msg import PredictedSurface, ValveCommand, ValveState
 
 from ..errors import PneuError
 from . import qos, topics
-
-# Wait this long after a service is discovered before calling it (see call_trigger).
-SERVICE_SETTLE_S = 0.5
+from .qos import SERVICE_SETTLE_S
 
 
 class GraphClient:

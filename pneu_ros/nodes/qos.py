@@ -15,3 +15,8 @@ COMMANDS = QoSProfile(depth=10000, history=HistoryPolicy.KEEP_LAST,
 # State and predictions: the newest sample is what matters.
 STATE = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
                    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+# A client sees a service (or an action's goal service) once its request path is matched; the
+# response path is matched separately, and a response sent before that is dropped by the
+# middleware ("failed to send response"). Calls wait this long (s) after discovery.
+SERVICE_SETTLE_S = 0.5

@@ -38,6 +38,7 @@ from ..actuate.protocol import DeviceInfo, Limits
 from ..config import config_dir
 from ..errors import PneuError
 from . import qos, topics
+from .qos import SERVICE_SETTLE_S
 from .runner import run_node
 
 _ACTIONS = {"hold": ValveCommand.HOLD, "inflate": ValveCommand.INFLATE, "exhaust": ValveCommand.EXHAUST}
@@ -107,6 +108,7 @@ class ValveDriverNode(LifecycleNode):
         self._heartbeat_timer = None
         self._curves_timer = None
         self._curves_pending = False
+        self._curves_service_seen: float | None = None  # time.monotonic() it was first seen
         if self.get_parameter("autostart").value:
             if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
                 raise PneuError(f"valve_driver_node: configure failed on port {self.get_parameter('port').value!r}")
@@ -248,7 +250,13 @@ class ValveDriverNode(LifecycleNode):
         if self._curves is not None:
             self.destroy_timer(self._curves_timer)
             self._curves_timer = None
-        elif not self._curves_pending and self._curves_client.service_is_ready():
+        elif not self._curves_client.service_is_ready():
+            self._curves_service_seen = None
+        elif self._curves_service_seen is None:
+            self._curves_service_seen = time.monotonic()
+        elif not self._curves_pending and time.monotonic() - self._curves_service_seen >= SERVICE_SETTLE_S:
+            # Asked only once the response path has had time to match: a dropped response
+            # would leave the request pending for ever.
             self._curves_pending = True
             future = self._curves_client.call_async(GetVolumeCurves.Request(samples=0))
             future.add_done_callback(self._on_curves)
@@ -286,8 +294,9 @@ class ValveDriverNode(LifecycleNode):
             if old is not None:
                 # The valves are still doing what the old driver sent: keep that history.
                 self._driver.take_over(old)
-            self.get_logger().info(f"ready: {len(self._table.chamber_names)} chamber(s), "
-                                   f"{len(self._table.target_names)} target(s)")
+            # "ready" once per driver; a rebuild (new limits, the same design again) only updates it.
+            self.get_logger().info(f"{'ready' if old is None else 'updated'}: {len(self._table.chamber_names)} "
+                                   f"chamber(s), {len(self._table.target_names)} target(s)")
         except PneuError as exc:
             self.get_logger().error(f"driver: {exc}")
 

@@ -21,7 +21,7 @@ from pneu_ros.design.scenes import make_scene, write_scene_surfaces
 rclpy = pytest.importorskip("rclpy")  # CI turns a skip into a failure
 from rclpy.node import Node  # noqa: E402
 from fast_design import FAST_DESIGN_OVERRIDES as FAST  # noqa: E402
-from pneu_ros.nodes.graph_client import SERVICE_SETTLE_S  # noqa: E402  (needs rclpy)
+from pneu_ros.nodes.qos import SERVICE_SETTLE_S  # noqa: E402  (needs rclpy)
 
 VENV_BIN = Path(sys.executable).parent
 _domains = itertools.count((os.getpid() * 7) % 60 + 1)
