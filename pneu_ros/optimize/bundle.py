@@ -265,11 +265,14 @@ def simulate_bundle(bundle: DesignBundle, pressures: ArrayLike, fem_params: Any 
 
 
 def volume_pressure_curve(bundle: DesignBundle, chamber: int | str, pressures: Sequence[float],
-                          fem_params: Any = None) -> NDArray[np.float64]:
+                          fem_params: Any = None, substeps: Sequence[int] = (3,)) -> NDArray[np.float64]:
     """Volume ``(k,)`` m^3 of one chamber (index or name) at each gauge pressure (Pa), others at 0.
 
-    Pressures are swept in the given order, each solve warm-started from the previous one;
-    a pressure whose equilibrium does not converge gives NaN.
+    Pressures are swept in the given order, each solve warm-started from the previous one. A
+    pressure whose solve does not converge is approached again from the last converged one in
+    each of ``substeps`` equal steps in turn; if none gets there it is NaN, and so is every later
+    pressure without a solve (each would start farther from a solved state, and a failing solve
+    runs the whole Newton budget).
     """
     from ..fem.params import FemParams
 
@@ -283,19 +286,32 @@ def volume_pressure_curve(bundle: DesignBundle, chamber: int | str, pressures: S
             raise InputError(f"chamber: index {index} out of range [0, {len(bundle.chamber_faces)})")
     solver = _bundle_solver(bundle)
     params = fem_params or FemParams()
-    volumes = []
-    x = None
-    for value in pressures:
+
+    def solve(value: float, x0: NDArray[np.float64] | None) -> Any:
         p = np.zeros(len(bundle.chamber_faces))
-        p[index] = float(value)
+        p[index] = value
+        return solver.solve(p, x0, params)
+
+    volumes = []
+    x, solved_at = None, 0.0
+    for value in map(float, pressures):
         if value == 0.0:
-            x = None
+            x, solved_at = None, 0.0
             volumes.append(solver.chamber_volumes(bundle.mesh.vertices)[index])
             continue
-        result = solver.solve(p, x, params)
-        if result.converged:
-            x = result.x
-            volumes.append(float(result.chamber_volumes[index]))
-        else:
-            volumes.append(float("nan"))
+        result = solve(value, x)
+        for n in substeps if not result.converged else ():
+            path_x = x
+            for step in np.linspace(solved_at, value, n + 1)[1:]:
+                result = solve(float(step), path_x)
+                if not result.converged:
+                    break
+                path_x = result.x
+            if result.converged:
+                break
+        if not result.converged:
+            volumes += [float("nan")] * (len(pressures) - len(volumes))
+            break
+        x, solved_at = result.x, value
+        volumes.append(float(result.chamber_volumes[index]))
     return np.asarray(volumes)

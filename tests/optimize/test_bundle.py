@@ -78,3 +78,31 @@ def test_bad_bundle_requests_are_input_errors(bundle_dir, tmp_path) -> None:
         simulate_bundle(bundle, [1.0, 2.0])
     with pytest.raises(InputError, match="not one of"):
         volume_pressure_curve(bundle, "chamber_9", [1.0])
+
+
+def test_volume_curve_approaches_a_failed_pressure_in_substeps_then_stops(bundle_dir, monkeypatch) -> None:
+    """A stand-in solver that converges only on steps of at most 60 kPa from its warm start."""
+    import types
+
+    from pneu_ros.optimize import bundle as bundle_module
+
+    calls = []
+
+    class StepLimitedSolver:
+        def chamber_volumes(self, x):
+            return np.array([1.0])
+
+        def solve(self, p, x0, params):
+            start = 0.0 if x0 is None else float(x0[0])
+            calls.append(float(p[0]))
+            ok = p[0] - start <= 60e3 and p[0] <= 250e3  # no equilibrium above 250 kPa
+            return types.SimpleNamespace(converged=ok, x=np.array([p[0]]), chamber_volumes=np.array([1.0 + p[0] / 1e5]))
+
+    monkeypatch.setattr(bundle_module, "_bundle_solver", lambda bundle: StepLimitedSolver())
+    bundle = load_design_bundle(bundle_dir[0])
+    curve = volume_pressure_curve(bundle, 0, [0.0, 50e3, 200e3, 400e3, 600e3])
+    # 200 kPa: the direct 150 kPa step fails, three 50 kPa steps get there; 400 kPa fails even in
+    # three steps, and 600 kPa is not tried.
+    np.testing.assert_allclose(curve[:3], [1.0, 1.5, 3.0])
+    assert np.isnan(curve[3:]).all()
+    assert calls == [50e3, 200e3, 100e3, 150e3, 200e3, 400e3, 200e3 + 200e3 / 3]
