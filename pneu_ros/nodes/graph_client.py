@@ -20,7 +20,6 @@ from pneu_msgs.msg import PredictedSurface, ValveCommand, ValveState
 
 from ..errors import PneuError
 from . import qos, topics
-from .qos import SERVICE_SETTLE_S
 
 
 class GraphClient:
@@ -113,7 +112,7 @@ class GraphClient:
             raise PneuError(f"graph: service {service} is not available")
         # Discovery matches the request path first; a response sent before the response path is
         # matched is dropped by the middleware ("failed to send response"), so let it match.
-        time.sleep(SERVICE_SETTLE_S)
+        time.sleep(qos.SERVICE_SETTLE_S)
         future = client.call_async(Trigger.Request())
         deadline = time.monotonic() + timeout
         while not future.done():

@@ -38,7 +38,6 @@ from ..actuate.protocol import DeviceInfo, Limits
 from ..config import config_dir
 from ..errors import PneuError
 from . import qos, topics
-from .qos import SERVICE_SETTLE_S
 from .runner import run_node
 
 _ACTIONS = {"hold": ValveCommand.HOLD, "inflate": ValveCommand.INFLATE, "exhaust": ValveCommand.EXHAUST}
@@ -254,7 +253,7 @@ class ValveDriverNode(LifecycleNode):
             self._curves_service_seen = None
         elif self._curves_service_seen is None:
             self._curves_service_seen = time.monotonic()
-        elif not self._curves_pending and time.monotonic() - self._curves_service_seen >= SERVICE_SETTLE_S:
+        elif not self._curves_pending and time.monotonic() - self._curves_service_seen >= qos.SERVICE_SETTLE_S:
             # Asked only once the response path has had time to match: a dropped response
             # would leave the request pending for ever.
             self._curves_pending = True

@@ -300,15 +300,15 @@ def volume_pressure_curve(bundle: DesignBundle, chamber: int | str, pressures: S
             volumes.append(solver.chamber_volumes(bundle.mesh.vertices)[index])
             continue
         result = solve(value, x)
-        for n in substeps if not result.converged else ():
+        for n in substeps:
+            if result.converged:
+                break
             path_x = x
             for step in np.linspace(solved_at, value, n + 1)[1:]:
                 result = solve(float(step), path_x)
                 if not result.converged:
                     break
                 path_x = result.x
-            if result.converged:
-                break
         if not result.converged:
             volumes += [float("nan")] * (len(pressures) - len(volumes))
             break

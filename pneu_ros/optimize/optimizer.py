@@ -228,9 +228,10 @@ class _StepSolver:
     0 <= gauge pressure <= max_pressure (chambers are inflated, never evacuated, as in the
     paper; the upper bound, off by default, is what the rig's supply delivers). An unknown at
     its bound whose gradient pushes it outwards is held (an active set), so that a saturated
-    β, whose curvature vanishes, neither absorbs the step nor forces the damping up for everyone. Step limits:
-    max |δt| <= max_logit_step and max |δq| <= max_pressure_step; a step beyond them is
-    shortened by more damping (so it stays a damped Gauss–Newton step), not by rescaling.
+    β, whose curvature vanishes, neither absorbs the step nor forces the damping up for
+    everyone. Step limits: max |δt| <= max_logit_step and max |δq| <= max_pressure_step; a step
+    beyond them is shortened by more damping (so it stays a damped Gauss–Newton step), not by
+    rescaling.
 
     ``(H + λD)δ = -g`` is solved for any λ from one symmetric eigendecomposition of
     ``D^-1/2 H D^-1/2`` per iteration: each λ (limits, rejected trials) then costs two

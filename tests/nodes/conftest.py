@@ -65,11 +65,16 @@ class RosHarness:
         matched separately, and a response sent before that is dropped by the middleware ("failed
         to send response"). Spinning a moment after discovery lets it match first.
         """
-        assert self.spin_until(client.service_is_ready, timeout=timeout), f"service {client.srv_name} not found"
-        self.spin_until(lambda: False, timeout=SERVICE_SETTLE_S)
+        self.discover(client.service_is_ready, f"service {client.srv_name}", timeout)
         future = client.call_async(request)
         assert self.spin_until(future.done, timeout=timeout), f"service {client.srv_name} did not answer"
         return future.result()
+
+    def discover(self, ready: Callable[[], bool], what: str, timeout: float = 20.0) -> None:
+        """Spin until ``ready()`` (a service or action server is discovered), then a moment more so
+        that the response path matches too (see :meth:`call`)."""
+        assert self.spin_until(ready, timeout=timeout), f"{what} not found"
+        self.spin_until(lambda: False, timeout=SERVICE_SETTLE_S)
 
     def spin_until(self, predicate: Callable[[], bool], timeout: float = 20.0) -> bool:
         deadline = time.monotonic() + timeout

@@ -20,7 +20,6 @@ from pneu_msgs.msg import ChamberPressures, Design, PredictedSurface, ValveComma
 from pneu_msgs.srv import GetVolumeCurves, Simulate
 from pneu_ros.fem.pneumatic import chamber_volume
 from pneu_ros.nodes import qos, topics
-from pneu_ros.nodes.qos import SERVICE_SETTLE_S
 from pneu_ros.optimize.bundle import load_design_bundle
 
 from conftest import FAST
@@ -28,9 +27,7 @@ from conftest import FAST
 
 def _send_goal(ros, node, goal, feedback):
     client = ActionClient(node, DesignAction, "/design_node/design")
-    assert ros.spin_until(lambda: client.server_is_ready(), timeout=30)
-    # The goal is a service call: let its response path match too (see RosHarness.call).
-    ros.spin_until(lambda: False, timeout=SERVICE_SETTLE_S)
+    ros.discover(client.server_is_ready, "action /design_node/design", timeout=30)  # the goal is a service call
     future = client.send_goal_async(goal, feedback_callback=lambda f: feedback.append(f.feedback))
     assert ros.spin_until(future.done, timeout=30)
     handle = future.result()

@@ -29,10 +29,6 @@ def write_curves(path, n_chambers, names=None):
     return path
 
 
-def call(ros, client, request):
-    return ros.call(client, request)
-
-
 def test_parameters_tighten_but_never_loosen_the_hardware_limits():
     hardware = Limits(max_pulse_ms=500, heartbeat_ms=600)
     assert effective_limits(hardware, 0, 0) == hardware
@@ -79,7 +75,7 @@ def test_pose_targets_become_valve_commands(ros, tmp_path):
     assert ros.spin_until(lambda: len(commands) >= 4), ros.log_of(proc)
     assert list(commands[3].actions)[0] == ValveCommand.INFLATE
     estop = node.create_client(Trigger, "/valve_driver_node/estop")
-    answer = call(ros, estop, Trigger.Request())
+    answer = ros.call(estop, Trigger.Request())
     assert answer.success, answer.message
     n_states = len(states)
     assert ros.spin_until(lambda: len(states) > n_states + 1), "no valve state after the e-stop"
@@ -90,7 +86,7 @@ def test_pose_targets_become_valve_commands(ros, tmp_path):
     assert len(commands) == 4  # disabled after the e-stop
     assert "pose target 1 (step 4) ignored: inactive" in ros.log_of(proc)
     change = node.create_client(ChangeState, "/valve_driver_node/change_state")
-    assert call(ros, change, ChangeState.Request(transition=Transition(id=Transition.TRANSITION_ACTIVATE))).success
+    assert ros.call(change, ChangeState.Request(transition=Transition(id=Transition.TRANSITION_ACTIVATE))).success
     pose_pub.publish(PoseTarget(index=1, step=5))
     assert ros.spin_until(lambda: len(commands) >= 5), ros.log_of(proc)
     # Commands resume; chamber 0's action depends on how far the e-stop vent got, chamber 1 inflates.
@@ -217,6 +213,6 @@ def test_estop_without_a_link_reports_failure(ros):
     """Nothing configured, nothing vented: the e-stop must not claim success."""
     proc = ros.start("valve_driver_node", parameters={"port": "emulator://"})  # unconfigured
     node = ros.node("estop_test")
-    answer = call(ros, node.create_client(Trigger, "/valve_driver_node/estop"), Trigger.Request())
+    answer = ros.call(node.create_client(Trigger, "/valve_driver_node/estop"), Trigger.Request())
     assert not answer.success and "not configured" in answer.message, answer.message
     assert ros.stop(proc) == 0
