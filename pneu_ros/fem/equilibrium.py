@@ -231,6 +231,25 @@ class EquilibriumSolver:
         self.linear_solver.factorize(self._reduced(self.upper_hessian_data(x, pressures, model)))
         return self.linear_solver
 
+    def pressure_tangent(self, x: ArrayLike, pressures: ArrayLike, direction: ArrayLike,
+                         model: ElasticModel | None = None) -> NDArray[np.float64]:
+        """``dx/ds (n, 3)`` m per Pa of the equilibrium ``x`` under gauge ``pressures + s·direction``.
+
+        Differentiating ``∇E_elas(x) = Σ p_i ∇V_i(x)`` gives ``A dx/ds = Σ d_i ∇V_i`` with A the
+        Hessian of E_sys at ``x`` (zero on constrained dofs): the first-order predictor of a
+        pressure sweep. Raises NotPositiveDefiniteError if ``x`` is not a stable equilibrium.
+        """
+        points = np.asarray(x, dtype=np.float64).reshape(-1, 3)
+        d = self._pressures(direction)
+        load = np.zeros(points.size)
+        for d_i, faces in zip(d, self.chamber_faces):
+            if d_i != 0.0:
+                load += d_i * chamber_volume_gradient(points, faces)
+        solver = self.factorize_at(points, pressures, model)
+        tangent = np.zeros(points.size)
+        tangent[self.free_dofs] = solver.solve(load[self.free_dofs])
+        return tangent.reshape(-1, 3)
+
     # --- Newton ---------------------------------------------------------------------------
     def solve(self, pressures: ArrayLike = (), x0: ArrayLike | None = None,
               params: FemParams = FemParams(), model: ElasticModel | None = None,
@@ -363,6 +382,20 @@ class EquilibriumSolver:
                 return trial_x
             alpha *= params.backtrack
         return None
+
+
+def uninverted_prediction(model: ElasticModel, x: NDArray[np.float64], change: NDArray[np.float64],
+                          fractions: Sequence[float] = (1.0, 0.5, 0.25)) -> NDArray[np.float64]:
+    """``x + f·change (n, 3)`` for the first fraction f that inverts no tet, else ``x``.
+
+    A linear prediction can overshoot into inverted tets on a long step; a shorter one is
+    still a better Newton start than the old shape.
+    """
+    for fraction in fractions:
+        predicted = x + fraction * change
+        if np.all(model.det_f(predicted) > 0):
+            return predicted
+    return x
 
 
 def solve_equilibrium(model: ElasticModel, chamber_faces: Sequence[ArrayLike] = (), pressures: ArrayLike = (),

@@ -149,6 +149,7 @@ class SimulationNode(Node):
             if curves is None or cached_samples != samples:
                 curves = [VolumeCurve(chamber_name=name, pressures=p.tolist(), volumes=v.tolist())
                           for name, (p, v) in zip(predictor.bundle.chamber_names, predictor.volume_curves(samples))]
+                self.get_logger().info(f"V(p) curves: {predictor.curves_note}")
                 with self._design_lock:
                     if self._predictor is predictor:  # a design that arrived meanwhile has its own curves
                         self._curves, self._curves_samples = curves, samples

@@ -15,7 +15,10 @@ Files in the bundle directory:
 - ``simulation.npz``: everything needed to simulate the design at any pressure, SI units
   (vertices m, tets, E per tet Pa, ν, Lamé option, chamber faces, outer faces, anchors), and
   the target surfaces ``targets_{j}`` (``(n_outer, 3)`` m, one per target) and the optimized
-  equilibria ``equilibrium_{j}`` (``(n, 3)`` m), from which re-simulations warm-start.
+  equilibria ``equilibrium_{j}`` (``(n, 3)`` m), from which re-simulations warm-start;
+- ``volume_curves.json`` (written later, by the first V(p) sweep that asks for it, see
+  :mod:`pneu_ros.optimize.predict`): each chamber's V(p), in the valve driver's
+  ``volume_curves`` format, with the sweep's settings and the checksum of the two files above.
 
 :func:`load_design_bundle` reads it back as a frozen :class:`DesignBundle`;
 :func:`simulate_bundle` and :func:`volume_pressure_curve` run the FEM on it.
@@ -24,6 +27,7 @@ Files in the bundle directory:
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
 import re
@@ -46,6 +50,7 @@ SIMULATION_NPZ = "simulation.npz"
 LOG_JSON = "optimization_log.json"
 HEATMAP_PNG = "error_heatmap.png"
 MESH_VTU = "design_mesh.vtu"
+VOLUME_CURVES_JSON = "volume_curves.json"
 
 
 def safe_name(name: str) -> str:
@@ -228,6 +233,15 @@ def load_design_bundle(directory: str | os.PathLike[str]) -> DesignBundle:
     return bundle
 
 
+def bundle_checksum(path: str | os.PathLike[str]) -> str:
+    """SHA-256 (hex) of a bundle's ``design.json`` and ``simulation.npz``: what every simulation
+    of the design depends on, so a result saved beside them is valid while it matches."""
+    digest = hashlib.sha256()
+    for name in (DESIGN_JSON, SIMULATION_NPZ):
+        digest.update((Path(path) / name).read_bytes())
+    return digest.hexdigest()
+
+
 def _bundle_solver(bundle: DesignBundle):  # type: ignore[no-untyped-def]
     from ..fem.elastic import ElasticModel
     from ..fem.equilibrium import EquilibriumSolver
@@ -268,12 +282,15 @@ def volume_pressure_curve(bundle: DesignBundle, chamber: int | str, pressures: S
                           fem_params: Any = None, substeps: Sequence[int] = (3,)) -> NDArray[np.float64]:
     """Volume ``(k,)`` m^3 of one chamber (index or name) at each gauge pressure (Pa), others at 0.
 
-    Pressures are swept in the given order, each solve warm-started from the previous one. A
-    pressure whose solve does not converge is approached again from the last converged one in
-    each of ``substeps`` equal steps in turn; if none gets there it is NaN, and so is every later
-    pressure without a solve (each would start farther from a solved state, and a failing solve
-    runs the whole Newton budget).
+    Pressures are swept in the given order as a continuation: each solve starts from the last
+    solved state moved along its tangent ``dx/dp`` (one factorization, against the tens of Newton
+    steps a plain warm start takes on a long pressure step). A pressure whose solve does not
+    converge is approached again from the last solved one in each of ``substeps`` equal steps in
+    turn; if none gets there it is NaN, and so is every later pressure without a solve (each
+    would start farther from a solved state, and a failing solve runs the whole Newton budget).
     """
+    from ..fem.equilibrium import uninverted_prediction
+    from ..fem.linear_solvers import NotPositiveDefiniteError
     from ..fem.params import FemParams
 
     if isinstance(chamber, str):
@@ -286,32 +303,41 @@ def volume_pressure_curve(bundle: DesignBundle, chamber: int | str, pressures: S
             raise InputError(f"chamber: index {index} out of range [0, {len(bundle.chamber_faces)})")
     solver = _bundle_solver(bundle)
     params = fem_params or FemParams()
+    unit = np.zeros(len(bundle.chamber_faces))
+    unit[index] = 1.0
 
-    def solve(value: float, x0: NDArray[np.float64] | None) -> Any:
-        p = np.zeros(len(bundle.chamber_faces))
-        p[index] = value
-        return solver.solve(p, x0, params)
+    def tangent_at(x: NDArray[np.float64], value: float) -> NDArray[np.float64] | None:
+        try:
+            return solver.pressure_tangent(x, value * unit, unit)
+        except NotPositiveDefiniteError:  # past a limit point the tangent predicts nothing
+            return None
 
+    def solve(value: float, x: NDArray[np.float64], at: float, tangent: NDArray[np.float64] | None) -> Any:
+        start = x if tangent is None else uninverted_prediction(solver.model, x, (value - at) * tangent)
+        return solver.solve(value * unit, start, params)
+
+    rest = bundle.mesh.vertices
     volumes = []
-    x, solved_at = None, 0.0
+    x, solved_at, tangent = rest, 0.0, tangent_at(rest, 0.0)
     for value in map(float, pressures):
         if value == 0.0:
-            x, solved_at = None, 0.0
-            volumes.append(solver.chamber_volumes(bundle.mesh.vertices)[index])
+            x, solved_at, tangent = rest, 0.0, tangent_at(rest, 0.0)
+            volumes.append(solver.chamber_volumes(rest)[index])
             continue
-        result = solve(value, x)
+        result = solve(value, x, solved_at, tangent)
         for n in substeps:
             if result.converged:
                 break
-            path_x = x
+            path_x, path_at, path_tangent = x, solved_at, tangent
             for step in np.linspace(solved_at, value, n + 1)[1:]:
-                result = solve(float(step), path_x)
+                result = solve(float(step), path_x, path_at, path_tangent)
                 if not result.converged:
                     break
-                path_x = result.x
+                path_x, path_at, path_tangent = result.x, float(step), tangent_at(result.x, float(step))
         if not result.converged:
             volumes += [float("nan")] * (len(pressures) - len(volumes))
             break
         x, solved_at = result.x, value
+        tangent = tangent_at(x, value)
         volumes.append(float(result.chamber_volumes[index]))
     return np.asarray(volumes)

@@ -4,20 +4,27 @@
 the design at commanded gauge pressures (warm-started from the nearest pressure it solved
 before, and cached, since a pose sequence repeats the same few pressure vectors), finds the
 nearest target and its Hausdorff mismatch, and samples each chamber's V(p) curve for the
-valve driver's inflation-time model.
+valve driver's inflation-time model. The curves take tens of seconds to sweep, so they are
+saved in the bundle (``volume_curves.json``) and read back while the bundle and the sweep's
+settings are unchanged.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import threading
+import time
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..atomic import write_text_atomic
 from ..errors import InputError
 from ..fem.equilibrium import rigid_align
-from .bundle import DesignBundle, simulate_bundle, volume_pressure_curve
+from .bundle import VOLUME_CURVES_JSON, DesignBundle, bundle_checksum, simulate_bundle, volume_pressure_curve
 from .metrics import bbox_diagonal, hausdorff_distance
 
 
@@ -46,6 +53,7 @@ class ShapePredictor:
         self._cache: dict[tuple[float, ...], Prediction] = {}
         self._lock = threading.Lock()
         self._diagonal = bbox_diagonal(bundle.mesh.vertices[: bundle.n_outer])
+        self.curves_note = ""
 
     @property
     def n_chambers(self) -> int:
@@ -88,17 +96,36 @@ class ShapePredictor:
         return nearest, mismatch, placed[nearest]
 
     def volume_curves(self, samples: int = 9, max_pressure_factor: float = 1.5,
-                      min_max_pressure: float = 10e3) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+                      min_max_pressure: float = 10e3, cache: bool = True
+                      ) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
         """Per chamber ``(pressures (k,) Pa from 0, volumes (k,) m^3)``.
 
         Each chamber is swept from 0 to ``max_pressure_factor`` times the highest pressure the
         design asks of it (at least ``min_max_pressure``); points whose equilibrium did not
-        converge are dropped, so the curve only holds solved states.
+        converge are dropped, so the curve only holds solved states. With ``cache`` the curves
+        are read from the bundle's ``volume_curves.json`` when it holds this sweep of these
+        bundle files, and otherwise saved there; a bundle directory that cannot be written only
+        goes uncached. :attr:`curves_note` then says which happened.
         """
         if samples < 2:
             raise InputError(f"samples: need at least 2, got {samples}")
-        curves = []
+        path = self.bundle.path / VOLUME_CURVES_JSON
         with self._lock:
+            sweep: dict[str, Any] = {"samples": int(samples), "max_pressure_factor": float(max_pressure_factor),
+                                     "min_max_pressure": float(min_max_pressure)}
+            note = ""
+            if cache:
+                try:
+                    sweep["bundle_sha256"] = bundle_checksum(self.bundle.path)
+                except OSError as exc:
+                    cache, note = False, f", not saved ({exc.filename}: {exc.strerror})"
+            if cache:
+                saved = self._saved_curves(path, sweep)
+                if saved is not None:
+                    self.curves_note = f"read from {path}"
+                    return saved
+            start = time.perf_counter()
+            curves = []
             for chamber in range(self.n_chambers):
                 top = max(min_max_pressure, max_pressure_factor * float(self.bundle.pressures[:, chamber].max(initial=0.0)))
                 pressures = np.linspace(0.0, top, samples)
@@ -108,4 +135,29 @@ class ShapePredictor:
                     raise InputError(f"chamber {self.bundle.chamber_names[chamber]}: V(p) did not converge")
                 # A non-monotone sample is a solver artefact; keep the curve physical.
                 curves.append((pressures[ok], np.maximum.accumulate(volumes[ok])))
+            self.curves_note = f"swept in {time.perf_counter() - start:.1f} s{note}"
+            if cache:
+                document = {"curves": [{"chamber": name, "pressures": p.tolist(), "volumes": v.tolist()}
+                                       for name, (p, v) in zip(self.bundle.chamber_names, curves)],
+                            "sweep": sweep}
+                try:
+                    write_text_atomic(path, json.dumps(document, indent=1) + "\n")
+                    self.curves_note += f", saved to {path}"
+                except OSError as exc:
+                    self.curves_note += f", not saved ({path}: {exc.strerror})"
         return curves
+
+    def _saved_curves(self, path: Path, sweep: dict[str, Any]
+                      ) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]] | None:
+        """The curves in ``path`` if it holds exactly this sweep of these bundle files, else None."""
+        try:
+            document = json.loads(path.read_text())
+            if document.get("sweep") != sweep:
+                return None
+            entries = document["curves"]
+            if [str(c["chamber"]) for c in entries] != list(self.bundle.chamber_names):
+                return None
+            return [(np.asarray(c["pressures"], dtype=np.float64), np.asarray(c["volumes"], dtype=np.float64))
+                    for c in entries]
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            return None  # absent, unreadable or another sweep's: sweep again and replace it

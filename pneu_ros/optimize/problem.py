@@ -43,7 +43,7 @@ from numpy.typing import NDArray
 
 from ..errors import InputError
 from ..fem.elastic import ElasticModel
-from ..fem.equilibrium import EquilibriumResult, EquilibriumSolver
+from ..fem.equilibrium import EquilibriumResult, EquilibriumSolver, uninverted_prediction
 from ..fem.linear_solvers import NotPositiveDefiniteError, SparseSPDSolver
 from ..fem.params import FemParams
 from ..fem.pneumatic import chamber_volume_gradient
@@ -465,21 +465,11 @@ class PneumaticObjective:
                 continue
             material, pressure = linearization.rhs[j]
             load = material @ dt + pressure @ dq[j]
-            change = linearization.factors[j].solve(load)
-            guesses.append(self._uninverted_prediction(x, change))
+            change = np.zeros(x.size)
+            change[self.free] = linearization.factors[j].solve(load)
+            guesses.append(uninverted_prediction(self.model, x, change.reshape(-1, 3)))
         return self.solve_state(state.logits + dt, state.scaled_pressures + dq, rotations,
                                 state.translations + dtau, guesses, trial=linearization is not None)
-
-    def _uninverted_prediction(self, x: NDArray[np.float64], change: NDArray[np.float64]) -> NDArray[np.float64]:
-        # The linear prediction can overshoot into inverted tets on long steps; a shorter
-        # prediction is still a better start than the old shape.
-        for fraction in (1.0, 0.5, 0.25):
-            predicted = x.reshape(-1).copy()
-            predicted[self.free] += fraction * change
-            predicted = predicted.reshape(-1, 3)
-            if np.all(self.model.det_f(predicted) > 0):
-                return predicted
-        return x
 
     def pressures(self, state: State) -> NDArray[np.float64]:
         """``(K, C)`` gauge pressures, Pa."""

@@ -168,6 +168,25 @@ def test_system_hessian_and_free_block_factorization(hollow_ball: tuple[TetMesh,
     np.testing.assert_allclose(hessian[free][:, free] @ factor.solve(rhs), rhs, atol=1e-8 * np.abs(rhs).max())
 
 
+def test_pressure_tangent_matches_finite_differences_and_predicts_the_next_equilibrium(
+        hollow_ball: tuple[TetMesh, np.ndarray]) -> None:
+    mesh, chamber = hollow_ball
+    fixed = mesh.vertices[:, 2] < -0.008
+    solver = EquilibriumSolver(ElasticModel(mesh, 1e5, 0.45), [chamber], fixed)
+    tight = FemParams(newton_tolerance=1e-11)
+    p, dp = 2e4, 20.0
+    x = solver.solve([p], params=tight).x
+    tangent = solver.pressure_tangent(x, [p], [1.0])
+    assert tangent.shape == x.shape and not tangent[fixed].any()
+    central = (solver.solve([p + dp], x, tight).x - solver.solve([p - dp], x, tight).x) / (2 * dp)
+    np.testing.assert_allclose(tangent, central, atol=1e-5 * np.abs(central).max())
+    # The predictor of a pressure sweep: far closer to the next equilibrium than the last one
+    # (measured 0.07 of the distance on this 25 % step).
+    step = 5e3
+    following = solver.solve([p + step], x, tight).x
+    assert np.abs(x + step * tangent - following).max() < 0.15 * np.abs(x - following).max()
+
+
 def test_a_newton_step_never_shrinks_a_tet_below_the_det_floor(hollow_ball: tuple[TetMesh, np.ndarray]) -> None:
     mesh, chamber = hollow_ball
     model = ElasticModel(mesh, 1e5, 0.45)

@@ -88,12 +88,17 @@ def test_volume_curve_approaches_a_failed_pressure_in_substeps_then_stops(bundle
 
     calls = []
 
+    from pneu_ros.fem.linear_solvers import NotPositiveDefiniteError
+
     class StepLimitedSolver:
         def chamber_volumes(self, x):
             return np.array([1.0])
 
+        def pressure_tangent(self, x, pressures, direction):
+            raise NotPositiveDefiniteError("no tangent: every solve warm-starts from the last state")
+
         def solve(self, p, x0, params):
-            start = 0.0 if x0 is None else float(x0[0])
+            start = float(x0[0]) if x0.shape == (1,) else 0.0  # (1,): its own state; else the rest shape
             calls.append(float(p[0]))
             ok = p[0] - start <= 60e3 and p[0] <= 250e3  # no equilibrium above 250 kPa
             return types.SimpleNamespace(converged=ok, x=np.array([p[0]]), chamber_volumes=np.array([1.0 + p[0] / 1e5]))

@@ -45,11 +45,68 @@ def test_bad_pressures_are_refused_by_name(bundle, pressures, message) -> None:
 
 
 def test_volume_curves_start_at_rest_and_grow(bundle) -> None:
-    (pressures, volumes), = ShapePredictor(bundle).volume_curves(samples=4)
+    (pressures, volumes), = ShapePredictor(bundle).volume_curves(samples=4, cache=False)
     assert pressures[0] == 0.0 and np.all(np.diff(pressures) > 0)
     assert pressures[-1] >= 1.5 * bundle.pressures[0, 0] - 1e-9
     assert volumes[0] == pytest.approx(chamber_volume(bundle.mesh.vertices, bundle.chamber_faces[0]), rel=1e-9)
     assert np.all(np.diff(volumes) > 0)
+
+
+def test_volume_curves_are_saved_in_the_bundle_and_read_back_while_it_is_unchanged(
+        known_design_bundle, tmp_path, monkeypatch) -> None:
+    import json
+    import shutil
+
+    from pneu_ros.optimize import predict
+
+    directory = tmp_path / "bundle"
+    shutil.copytree(known_design_bundle[0], directory)
+    (directory / "volume_curves.json").unlink(missing_ok=True)
+    first = ShapePredictor(load_design_bundle(directory))
+    swept = first.volume_curves(samples=3)
+    assert first.curves_note.startswith("swept in") and "saved to" in first.curves_note
+    saved = json.loads((directory / "volume_curves.json").read_text())
+    assert saved["sweep"]["samples"] == 3 and len(saved["sweep"]["bundle_sha256"]) == 64
+    # The valve driver's volume_curves parameter reads the same file.
+    from pneu_ros.actuate.driver import load_volume_curves
+
+    (curve,), names = load_volume_curves(directory / "volume_curves.json", with_names=True)
+    assert names == list(first.bundle.chamber_names)
+    np.testing.assert_array_equal(curve.pressures, swept[0][0])
+
+    def no_sweep(*args, **kwargs):
+        raise AssertionError("swept again although the saved curves match")
+
+    monkeypatch.setattr(predict, "volume_pressure_curve", no_sweep)
+    second = ShapePredictor(load_design_bundle(directory))
+    again = second.volume_curves(samples=3)
+    assert second.curves_note.startswith("read from")
+    np.testing.assert_array_equal(again[0][1], swept[0][1])
+    monkeypatch.undo()
+
+    # Another sweep setting, or a changed design, sweeps again.
+    other = ShapePredictor(load_design_bundle(directory))
+    assert len(other.volume_curves(samples=2)[0][0]) == 2 and other.curves_note.startswith("swept in")
+    design = json.loads((directory / "design.json").read_text())
+    design["pressures"] = [[0.9 * p for p in row] for row in design["pressures"]]
+    (directory / "design.json").write_text(json.dumps(design))
+    changed = ShapePredictor(load_design_bundle(directory))
+    changed.volume_curves(samples=2)
+    assert changed.curves_note.startswith("swept in")
+
+
+def test_volume_curves_that_cannot_be_saved_are_still_served(known_design_bundle, tmp_path) -> None:
+    import shutil
+
+    directory = tmp_path / "bundle"
+    shutil.copytree(known_design_bundle[0], directory)
+    (directory / "volume_curves.json").unlink(missing_ok=True)
+    (directory / "volume_curves.json").mkdir()  # unwritable as a file, even for root
+    predictor = ShapePredictor(load_design_bundle(directory))
+    (pressures, volumes), = predictor.volume_curves(samples=2)
+    assert len(pressures) == 2 and volumes[1] > volumes[0]
+    assert "not saved" in predictor.curves_note and "volume_curves.json" in predictor.curves_note
+    assert (directory / "volume_curves.json").is_dir() and sorted(p.name for p in directory.glob(".volume*")) == []
 
 
 def test_pose_pictures_are_written_as_png(bundle, tmp_path) -> None:
