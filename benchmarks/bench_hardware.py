@@ -26,6 +26,7 @@ def firmware_rows() -> list[tuple[str, str, str]]:
     rows = []
     try:
         client.connect()
+        client.wait_vented(timeout_s=20.0)  # no inflate until the boot vent has run full_vent_ms
         rtt = []
         for _ in range(50):
             t = time.perf_counter()

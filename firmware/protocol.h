@@ -16,7 +16,7 @@
 
 #define PNEU_FW_MAJOR 1
 #define PNEU_FW_MINOR 0
-#define PNEU_FW_PATCH 1
+#define PNEU_FW_PATCH 2
 
 #define PNEU_HEADER_LEN 3
 #define PNEU_CRC_LEN 2

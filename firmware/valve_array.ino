@@ -460,6 +460,10 @@ void setup() {
     for (uint8_t i = 0; i < PNEU_N_CHAMBERS; ++i) {
         Chamber &c = chambers[i];
         memset(&c, 0, sizeof c);
+        /* What the chambers hold is unknown after a reset (a brown-out, the watchdog, a port
+         * open): the boot vent counts as a full vent only once it has run full_vent_ms, and
+         * until then the inflate budget is spent, so no reset can refill it early. */
+        c.budget_used_ms = LIMIT_INFLATE_BUDGET_MS_CEILING;
         c.inflate.pin = kInflatePins[i];
         c.exhaust.pin = kExhaustPins[i];
         c.sensor_channel = kSensorChannels[i];

@@ -12,12 +12,15 @@ This is what ``valve_driver_node`` and the CLI use::
 
 A NACK becomes :class:`CommandRefused` (a RefusedError with the reason code), a missing or
 malformed answer a HardwareError. After the transport reopens the port (which resets a
-real board) the client says HELLO and re-sends its limits before the next request.
+real board) the client says HELLO and re-sends its limits before the next request; a PULSE
+that the reset interrupted is not sent again (a HardwareError), since its durations assumed
+the valves' state before the reset.
 """
 
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable, Sequence
 
 from ..errors import HardwareError, RefusedError
@@ -61,7 +64,8 @@ class ValveArrayClient:
         self.transport = transport
         self.limits = limits
         self.info: DeviceInfo | None = None
-        #: Called after every HELLO exchange but the first (the board was reset and vented itself).
+        #: Called after every HELLO exchange but the first (the link was reset; a real board also
+        #: rebooted and vented, a simulator or a USB bridge may not have).
         self.on_handshake = on_handshake
         self._handshakes = 0
         self._generation = -1
@@ -111,6 +115,10 @@ class ValveArrayClient:
                 answer = self.transport.request(msg_type, body)
             except LinkReset:
                 self._handshake()
+                if msg_type == MessageType.PULSE:
+                    # Its durations were computed from what the valves held before the reset,
+                    # which the handshake's hook has had to forget: the caller computes anew.
+                    raise HardwareError(f"{what or 'PULSE'}: not re-sent after a link reset") from None
                 answer = self.transport.request(msg_type, body)
         name = what or MessageType(msg_type).name
         if answer.type == MessageType.NACK:
@@ -159,6 +167,27 @@ class ValveArrayClient:
 
     def heartbeat(self) -> None:
         self._request(MessageType.HEARTBEAT)
+
+    def wait_vented(self, timeout_s: float, poll_s: float = 0.05,
+                    chambers: Sequence[int] | None = None) -> DeviceStatus:
+        """Poll STATUS until no chamber (of ``chambers``, default all) has inflated since its last
+        full vent (its inflate budget unspent), so that each is empty; returns that STATUS.
+
+        After a VENT this takes up to ``full_vent_ms``; after a reset the firmware counts the
+        budget as spent until its boot vent has run that long. The polls feed the heartbeat
+        watchdog meanwhile. Raises HardwareError after ``timeout_s`` s (wall clock), for
+        example when nothing vents.
+        """
+        deadline = time.monotonic() + timeout_s
+        while True:
+            status = self.status()
+            spent = [c.budget_used_ms for i, c in enumerate(status.chambers) if chambers is None or i in chambers]
+            if not any(spent):
+                return status
+            if time.monotonic() > deadline:
+                raise HardwareError(f"vent: after {timeout_s:.1f} s the device still reports inflate time since "
+                                    f"its last full vent ({spent} ms per chamber)")
+            time.sleep(poll_s)
 
     # -------------------------------------------------------------- background heartbeat
 

@@ -8,6 +8,7 @@ sends them in one PULSE frame, and advances the observer by what the device acce
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
@@ -19,7 +20,7 @@ from typing import Literal, overload
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import InputError
+from ..errors import HardwareError, InputError, RefusedError
 from .client import ValveArrayClient
 from .model import InflationModel, ObserverState, PressureObserver, VolumeCurve
 from .protocol import PulseCommand
@@ -141,6 +142,8 @@ class PoseDriver:
         self.clock = clock
         self.observer = PressureObserver(model)
         self._running: list[_Running | None] = [None] * model.n_chambers
+        # (why, until when) pose targets are refused while an unknown state is vented away.
+        self._venting: tuple[str, float] | None = None
         if client.on_handshake is None:  # the node installs its own hook, which calls link_reset
             client.on_handshake = lambda _info: self.link_reset()
 
@@ -182,13 +185,39 @@ class PoseDriver:
     def take_over(self, previous: PoseDriver) -> None:
         """Continue from ``previous`` (same valves, new design or curves): its pressure estimate
         and the pulses it sent, which the valves may still be running."""
+        if previous.model.n_chambers != self.model.n_chambers:
+            raise InputError(f"driver: cannot take over the estimate of {previous.model.n_chambers} chamber(s) "
+                             f"for {self.model.n_chambers}")
         self.observer = previous.observer
         self._running = list(previous._running)
+        self._venting = previous._venting
+
+    def vent_unknown(self, why: str) -> int | None:
+        """VENT every chamber when what the valves hold is unknown (a link reset, a frame that got
+        no answer, a new design on other chambers), and refuse pose targets until the vent has
+        run ``full_vent_ms``: then every chamber is empty and the estimate is exact again. The
+        firmware does the same after a reset: it refuses inflates until its boot vent has run.
+        Meanwhile each chamber is estimated down from the supply pressure, the most it can hold.
+
+        Raises HardwareError if the VENT is not acknowledged (the firmware's heartbeat watchdog
+        vents once the host goes quiet); pose targets stay refused until a VENT is.
+        """
+        for c in range(self.model.n_chambers):
+            self.observer.assume(c, self.model.params[c].supply_pressure)
+        self._running = [None] * self.model.n_chambers
+        self._venting = (why, float("inf"))
+        seq = self.client.vent_all()
+        # Timed from the acknowledgement: the exhaust opened before it, so the vent is not cut short.
+        now = self.clock()
+        self._running = [_Running("exhaust", None, now)] * self.model.n_chambers
+        self._venting = (why, now + self.model.full_vent_ms / 1000.0)
+        return seq
 
     def link_reset(self) -> None:
-        """The board rebooted (port reopened, re-handshake): it vents on boot, so restart from 0 Pa."""
-        self.observer.vented()
-        self._running = [None] * self.model.n_chambers
+        """The link was reset and the board said HELLO again. A real Uno reboots and vents when the
+        port reopens, but a simulator, a socket or a USB bridge without auto-reset keeps its
+        valves, and a pulse may have run unacknowledged: :meth:`vent_unknown`."""
+        self.vent_unknown("a link reset")
 
     # ------------------------------------------------------------ commands
 
@@ -201,13 +230,28 @@ class PoseDriver:
             pulses = tuple(PulseCommand(c, "exhaust", self.model.full_vent_ms) for c in range(self.model.n_chambers))
             return SentCommand(index, pulses, targets, np.zeros(self.model.n_chambers), seq)
         now = self.clock()
+        if self._venting is not None:
+            why, until = self._venting
+            if now < until:
+                left = "until a VENT is acknowledged" if until == float("inf") else f"{until - now:.2f} s left"
+                raise RefusedError(f"pose target {index}: venting after {why} ({left}); the pressure "
+                                   f"estimate restarts from 0 Pa then")
+            self._venting = None
         state = ObserverState(self.estimate(now), self.observer.state.sensed)
         durations = self.model.durations(targets, state)
         pulses = tuple(PulseCommand(c, "inflate", int(i)) if i > 0 else
                        PulseCommand(c, "exhaust", int(e)) if e > 0 else PulseCommand(c, "hold", 0)
                        for c, (i, e) in enumerate(durations))
-        seq = self.client.command(list(pulses))
-        # Settled only now: a refused or lost frame leaves the previous pulses running.
+        try:
+            seq = self.client.command(list(pulses))
+        except RefusedError:
+            raise  # refused as a whole: the previous pulses run on
+        except HardwareError:
+            # No answer: the device may have run the frame or not. Vent, and estimate from the supply.
+            with contextlib.suppress(HardwareError):
+                self.vent_unknown("a PULSE that got no answer")
+            raise
+        # Settled only now: a refused frame leaves the previous pulses running.
         self._settle(now)
         self._running = [_Running(p.kind, p.ms, now) for p in pulses]
         expected = self.estimate(now + self.model.max_pulse_ms / 1000.0 + 1.0)

@@ -35,7 +35,7 @@ from .protocol import (
 )
 
 #: The firmware version this emulator follows (protocol.h PNEU_FW_MAJOR/MINOR/PATCH).
-FIRMWARE_VERSION = (1, 0, 1)
+FIRMWARE_VERSION = (1, 0, 2)
 _WDRF = 0x08
 _PORF = 0x01
 
@@ -105,6 +105,9 @@ class DeviceEmulator:
                      bool(self.sensor_mask & (1 << i)))
             for i in range(self.n_chambers)
         ]
+        for ch in self.chambers:
+            # As the firmware: spent until the boot vent has run full_vent_ms (no reset refills it).
+            ch.budget_used_ms = LIMIT_BOUNDS["inflate_budget_ms"]["ceiling"]
         self._vent_all(now_us)
 
     # -------------------------------------------------------------- valves

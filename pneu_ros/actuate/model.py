@@ -271,6 +271,15 @@ class InflationModel:
         self._flow_time_cache: dict[tuple[int, float, float], float] = {}
         self._pressure_cache: dict[tuple[int, str, float, float], float] = {}
         self._tables: dict[int, tuple[NDArray[np.float64], ...]] = {}
+        for c in range(n_chambers):
+            # A full vent re-zeroes the estimate (and the firmware's inflate budget): it must empty
+            # the chamber from the most it can hold, or the estimate would drift low pulse by pulse.
+            supply = self.params[c].supply_pressure
+            left = self.pressure_after(c, supply, "exhaust", full_vent_ms)
+            if left > vent_below_pa:
+                raise InputError(f"full_vent_ms: {full_vent_ms} ms of exhaust leaves chamber {c} at {left:.0f} Pa "
+                                 f"from the {supply:.0f} Pa supply, above vent_below_pa {vent_below_pa:.0f} Pa; "
+                                 f"raise full_vent_ms in the hardware file")
 
     CACHE_RESOLUTION_PA = 0.1
     CACHE_SIZE = 4096

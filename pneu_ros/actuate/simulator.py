@@ -5,6 +5,7 @@
     with FirmwareSimulator(pin_log="pins.csv") as sim:
         client = ValveArrayClient(SerialTransport(sim.pty_path))
         client.connect()
+        client.wait_vented(timeout_s=10.0)  # inflates wait for the boot vent (full_vent_ms)
         ...
         events = sim.pin_events()          # PinEvent(t_ms, pin, value), simulated clock
 

@@ -64,6 +64,8 @@ def run(args: argparse.Namespace) -> int:
                 print(f"{i:7d}  {ChamberState(c.state).name:15s}  {int(c.inflate_open):7d}  {int(c.exhaust_open):7d}  "
                       f"{remaining:>12s}  {c.budget_used_ms:14d}  {pressure:>11s}")
         elif args.action == "pulse":
+            if args.kind == "inflate":
+                _wait_for_vent(client, args.chamber, info.limits.full_vent_ms)
             client.pulse(args.chamber, args.kind, args.ms)
             print(f"c{args.chamber} {args.kind} {args.ms} ms accepted")
             if args.wait:
@@ -77,3 +79,19 @@ def run(args: argparse.Namespace) -> int:
     finally:
         client.close()
     return 0
+
+
+def _wait_for_vent(client, chamber: int, full_vent_ms: int) -> None:  # type: ignore[no-untyped-def]
+    """A board that was just reset (opening a real Uno's port resets it) refuses inflates until its
+    boot vent has run ``full_vent_ms``, and so does a chamber that a VENT has not yet emptied:
+    wait for that rather than be refused. Any other spent budget is the device's to refuse."""
+    import sys
+
+    status = client.status()
+    if not 0 <= chamber < len(status.chambers):
+        return  # the device refuses the chamber by name
+    c = status.chambers[chamber]
+    if c.budget_used_ms and c.exhaust_open and c.remaining_ms is None:
+        print(f"c{chamber} is venting: waiting until it has vented {full_vent_ms} ms", file=sys.stderr)
+        client.wait_vented(3.0 * full_vent_ms / 1000.0 + 2.0, chambers=[chamber])
+

@@ -34,7 +34,7 @@ from ..actuate.client import ValveArrayClient
 from ..actuate.driver import PoseDriver, PressureTable, load_volume_curves, open_transport
 from ..actuate.hardware import load_calibration, load_hardware_config
 from ..actuate.model import CalibrationParams, InflationModel, VolumeCurve
-from ..actuate.protocol import DeviceInfo, Limits
+from ..actuate.protocol import Limits
 from ..config import config_dir
 from ..errors import PneuError
 from . import qos, topics
@@ -88,6 +88,8 @@ class ValveDriverNode(LifecycleNode):
         self._curves_from_file = False
         self._bundle_path: str | None = None
         self._driver: PoseDriver | None = None
+        # The driver a new design replaced, until its successor takes over its pressure estimate.
+        self._superseded: PoseDriver | None = None
         self._active = False
         self._vent_error: str | None = None
         self._last_rtt = 0.0
@@ -128,16 +130,19 @@ class ValveDriverNode(LifecycleNode):
                 calibration = dataclasses.replace(calibration, supply_pressure=self.get_parameter("supply_pressure").value)
             transport = open_transport(self.get_parameter("port").value, self.get_parameter("baud").value,
                                        self.get_parameter("link_timeout").value, self.get_parameter("retries").value)
-            client = ValveArrayClient(transport, limits=limits, on_handshake=self._on_rehandshake)
+            client = ValveArrayClient(transport, limits=limits)
+            client.on_handshake = lambda _info: self._on_rehandshake(client)
             started = time.monotonic()
             info = client.connect()  # closes the transport again if HELLO fails
             self._last_rtt = time.monotonic() - started
             try:
                 # The board may still hold pressure from an earlier session (a real Uno resets
                 # and vents when the port opens, a simulator or a USB bridge may not), while a
-                # new driver's estimate starts at 0 Pa: vent so that both agree. Not published
-                # as a ValveCommand, since no pose target caused it.
+                # new driver's estimate starts at 0 Pa: vent, until the device counts it as a full
+                # vent, so that both agree.
+                # Not published as a ValveCommand, since no pose target caused it.
                 client.vent_all()
+                client.wait_vented(3.0 * limits.full_vent_ms / 1000.0 + 2.0, min(0.05, limits.heartbeat_ms / 4000.0))
             except PneuError:
                 client.close()
                 raise
@@ -162,12 +167,17 @@ class ValveDriverNode(LifecycleNode):
                                                callback_group=self._group)
         return TransitionCallbackReturn.SUCCESS
 
-    def _on_rehandshake(self, _info: DeviceInfo) -> None:
-        """The link was reset and the board rebooted (it vents on boot): restart the estimate from 0 Pa."""
+    def _on_rehandshake(self, client: ValveArrayClient) -> None:
+        """The link was reset and the board said HELLO again: vent, and estimate from the supply
+        pressure until the vent has run (see PoseDriver.link_reset)."""
         with self._lock:
-            if self._driver is not None:
-                self._driver.link_reset()
-        self.get_logger().warning("link reset: new HELLO; pressure estimate reset to 0 Pa (the board vents on boot)")
+            driver = self._driver or self._superseded
+            if driver is not None:
+                driver.link_reset()
+            else:
+                client.vent_all()
+        self.get_logger().warning("link reset: new HELLO; vented all chambers, pose targets are refused until "
+                                  "the vent has run full_vent_ms")
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         with self._lock:
@@ -221,7 +231,7 @@ class ValveDriverNode(LifecycleNode):
             self._status_timer = None
             if self._client is not None:
                 self._client.close()
-            self._client = self._driver = None
+            self._client = self._driver = self._superseded = None
 
     # ---------------------------------------------------------------- design and curves
 
@@ -237,7 +247,8 @@ class ValveDriverNode(LifecycleNode):
                 self.get_logger().info(f"new design {msg.bundle_path!r}: dropping the V(p) curves of "
                                        f"{self._bundle_path!r}")
                 self._curves = self._curve_names = None
-                self._driver = None
+                # Pose targets wait for the new curves; the valves' history carries over to that driver.
+                self._superseded, self._driver = self._driver or self._superseded, None
             self._bundle_path = msg.bundle_path
             self._table = table
             self._rebuild_driver()
@@ -281,18 +292,24 @@ class ValveDriverNode(LifecycleNode):
             return
         names = list(self._table.chamber_names)
         if self._curve_names is not None and any(self._curve_names) and self._curve_names != names:
-            self._driver = None
+            self._superseded, self._driver = self._driver or self._superseded, None
             self.get_logger().error(f"driver: V(p) curves are for chambers {self._curve_names}, the design has "
                                     f"{names}; pose targets are ignored until they match")
             return
         try:
             model = InflationModel(self._curves, self._calibration, len(self._table.chamber_names),
                                    max_pulse_ms=self._limits.max_pulse_ms, full_vent_ms=self._limits.full_vent_ms)
-            old = self._driver
-            self._driver = PoseDriver(self._client, model, self._table)
-            if old is not None:
+            old, previous = self._driver, self._driver or self._superseded
+            driver = PoseDriver(self._client, model, self._table)
+            self._driver, self._superseded = driver, None  # the node's hook handles link resets
+            if previous is not None and previous.model.n_chambers == model.n_chambers:
                 # The valves are still doing what the old driver sent: keep that history.
-                self._driver.take_over(old)
+                driver.take_over(previous)
+            elif previous is not None:
+                # A design with other chambers on the same valves: what each holds is not known.
+                driver.vent_unknown("a design on other chambers")
+            # With no driver before it, the chambers are at 0 Pa: configure vented them for
+            # full_vent_ms, and only VENTs have been sent since.
             # "ready" once per driver; a rebuild (new limits, the same design again) only updates it.
             self.get_logger().info(f"{'ready' if old is None else 'updated'}: {len(self._table.chamber_names)} "
                                    f"chamber(s), {len(self._table.target_names)} target(s)")

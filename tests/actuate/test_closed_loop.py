@@ -52,11 +52,15 @@ def test_closed_loop_reaches_target_through_emulator():
     transport = EmulatorTransport(emulator, clock)
     client = ValveArrayClient(transport)
     client.connect()
-    client.pulse(0, "hold", 0)
 
     def wait(seconds):
         clock.advance(seconds + 0.005)
         transport.advance()
+
+    for _ in range(4):  # the boot vent holds off inflates until it has run full_vent_ms (1.5 s)
+        wait(0.4)
+        client.heartbeat()
+    client.pulse(0, "hold", 0)
 
     params = ClosedLoopParams()
     for target in (30e3, 18e3, 42e3):

@@ -25,6 +25,8 @@ def make_driver(pressures):
                            full_vent_ms=LIMITS.full_vent_ms)
     table = PressureTable(("chamber_0", "chamber_1"), ("a", "b"), np.asarray(pressures, float))
     driver = PoseDriver(client, model, table, clock=clock)
+    # The firmware refuses inflates after a reset until its boot vent has run full_vent_ms.
+    step(clock, transport, LIMITS.full_vent_ms / 1000.0 + 0.01)
     return driver, model, clock, transport
 
 
@@ -110,13 +112,85 @@ def test_frame_seq_is_the_protocol_sequence_number():
         ("PULSE", a.frame_seq), ("HEARTBEAT", a.frame_seq + 1), ("VENT", b.frame_seq)]
 
 
-def test_link_reset_restarts_from_zero():
-    driver, model, clock, transport = make_driver([[20e3, 0.0], [20e3, 0.0]])
+def exhaust_opened_ms(transport):
+    return [t for t, name, v in transport.emulator.pin_log if name == "c0_exhaust" and v == 1]
+
+
+@pytest.mark.parametrize("board_resets", [True, False])
+def test_link_reset_vents_and_refuses_targets_until_vented(board_resets):
+    """A reconnect may or may not have rebooted the board (a real Uno reboots and vents, a
+    simulator pty, a socket or a USB bridge without auto-reset keeps its valves and pressure).
+    Restarting the estimate from 0 Pa took a board that kept 20 kPa to about the supply
+    pressure on a 30 kPa target."""
+    from pneu_ros.errors import RefusedError
+
+    driver, model, clock, transport = make_driver([[20e3, 0.0], [30e3, 0.0]])
     first = driver.go_to(0)
     step(clock, transport, 0.5)
-    transport.open()  # the port reopens: the board resets and vents itself
-    again = driver.go_to(0)  # re-handshake before the durations are computed
-    assert again.pulses[0].ms == first.pulses[0].ms
+    if board_resets:
+        transport.open()
+    else:
+        transport.generation += 1  # the port was reopened, the board kept running
+    with pytest.raises(RefusedError, match=r"pose target 1: venting after a link reset \(1\.50 s left\)"):
+        driver.go_to(1)  # the re-handshake comes first, and its hook vents
+    assert transport.emulator.chambers[0].latched and transport.emulator.chambers[1].latched
+    supply = model.params[0].supply_pressure
+    np.testing.assert_allclose(driver.estimate(), [supply, supply])
+    step(clock, transport, 1.0)
+    with pytest.raises(RefusedError, match=r"0\.50 s left"):
+        driver.go_to(1)
+    step(clock, transport, 0.51)
+    assert driver.estimate()[0] == 0.0
+    assert driver.go_to(0).pulses[0].ms == first.pulses[0].ms
+
+
+def test_a_pulse_without_an_answer_counts_as_possibly_run():
+    from pneu_ros.errors import HardwareError, RefusedError
+
+    driver, model, clock, transport = make_driver([[20e3, 0.0], [30e3, 0.0]])
+    first = driver.go_to(0)
+    step(clock, transport, 0.5)
+    request = transport.request
+
+    def answer_lost(msg_type, body=b"", timeout=None):
+        answer = request(msg_type, body, timeout)  # the device runs it; its answer is lost
+        if msg_type == MessageType.PULSE:
+            raise HardwareError("no answer to PULSE")
+        return answer
+
+    transport.request = answer_lost
+    with pytest.raises(HardwareError, match="no answer"):
+        driver.go_to(1)
+    transport.request = request
+    # The device did run it, then got a VENT from the driver, which waits for it to empty.
+    assert transport.emulator.chambers[0].latched
+    with pytest.raises(RefusedError, match="venting after a PULSE that got no answer"):
+        driver.go_to(1)
+    step(clock, transport, LIMITS.full_vent_ms / 1000.0 + 0.01)
+    assert driver.estimate()[0] == 0.0
+    assert driver.go_to(0).pulses[0].ms == first.pulses[0].ms
+
+
+def test_a_pulse_interrupted_by_a_link_reset_is_not_sent_again():
+    from pneu_ros.actuate.transport import LinkReset
+    from pneu_ros.errors import HardwareError
+
+    driver, _model, clock, transport = make_driver([[20e3, 0.0], [30e3, 0.0]])
+    request = transport.request
+    sent = []
+
+    def reset_during_pulse(msg_type, body=b"", timeout=None):
+        sent.append(MessageType(msg_type).name)
+        if msg_type == MessageType.PULSE and sent.count("PULSE") == 1:
+            transport.generation += 1
+            raise LinkReset("link was lost and reopened")
+        return request(msg_type, body, timeout)
+
+    transport.request = reset_during_pulse
+    with pytest.raises(HardwareError, match="not re-sent after a link reset"):
+        driver.go_to(0)
+    # The reset's hook vents right after HELLO; the PULSE is never sent again.
+    assert sent[:3] == ["PULSE", "HELLO", "VENT"] and sent.count("PULSE") == 1 and set(sent[3:]) <= {"VENT"}
 
 
 def test_a_new_driver_takes_over_the_running_pulses():
@@ -129,3 +203,14 @@ def test_a_new_driver_takes_over_the_running_pulses():
     np.testing.assert_array_equal(new.estimate(), old.estimate())
     assert new.estimate()[0] > 0.0
     assert new.go_to(1).pulses[0].ms == model.command_ms(0, model.pressure_after(0, 0.0, "inflate", ms // 3), 30e3)[0]
+
+
+def test_take_over_needs_the_same_chambers():
+    from pneu_ros.errors import InputError
+
+    old, _model, clock, _transport = make_driver([[20e3, 0.0], [30e3, 0.0]])
+    model = InflationModel(synthetic_volume_curve(), CalibrationParams(), 1, max_pulse_ms=LIMITS.max_pulse_ms,
+                           full_vent_ms=LIMITS.full_vent_ms)
+    new = PoseDriver(old.client, model, PressureTable(("chamber_0",), ("a",), np.array([[20e3]])), clock=clock)
+    with pytest.raises(InputError, match="2 chamber"):
+        new.take_over(old)

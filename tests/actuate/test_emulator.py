@@ -31,6 +31,8 @@ def rig():
     transport = EmulatorTransport(DeviceEmulator(), clock)
     client = ValveArrayClient(transport, limits=LIMITS)
     client.connect()
+    # After a reset inflates are refused until the boot vent has run full_vent_ms.
+    run_beating(clock, transport, client, LIMITS.full_vent_ms / 1000.0 + 0.1)
     return clock, transport, client
 
 
@@ -50,6 +52,24 @@ def run_beating(clock, transport, client, seconds, step=0.1):
         client.heartbeat()
 
 
+def test_after_a_reset_inflates_wait_for_a_full_boot_vent():
+    """A reset (brown-out, watchdog, port open) must not refill the inflate budget: the chambers
+    may still hold pressure, so the boot vent counts as a full vent only after full_vent_ms."""
+    clock = ManualClock()
+    transport = EmulatorTransport(DeviceEmulator(), clock)
+    client = ValveArrayClient(transport, limits=LIMITS)
+    client.connect()
+    assert all(c.budget_used_ms == 30000 for c in client.status().chambers)  # the ceiling: spent
+    with pytest.raises(CommandRefused, match="BUDGET"):
+        client.pulse(0, "inflate", 10)
+    run_beating(clock, transport, client, LIMITS.full_vent_ms / 1000.0 - 0.1)
+    with pytest.raises(CommandRefused, match="BUDGET"):
+        client.pulse(0, "inflate", 10)
+    run_beating(clock, transport, client, 0.2)
+    assert not any(c.budget_used_ms for c in client.status().chambers)
+    client.pulse(0, "inflate", 10)
+
+
 def test_boot_vents_and_hello_reports_limits(rig):
     clock, transport, client = rig
     assert client.info.limits == LIMITS
@@ -60,6 +80,7 @@ def test_boot_vents_and_hello_reports_limits(rig):
 
 def test_pulses_on_several_chambers_are_exact(rig):
     clock, transport, client = rig
+    start = transport.now_us() / 1000.0
     run(clock, transport, 0.1)
     client.command([PulseCommand(0, "inflate", 120), PulseCommand(1, "inflate", 45), PulseCommand(2, "exhaust", 70)])
     run(clock, transport, 0.05)
@@ -69,9 +90,9 @@ def test_pulses_on_several_chambers_are_exact(rig):
     [(a0, b0)] = open_intervals(ev, "c0_inflate")
     [(a1, b1)] = open_intervals(ev, "c1_inflate")
     # The exhaust valve was still venting: it closes first, the inflation valve opens after the gap.
-    assert a0 == pytest.approx(100.0 + LIMITS.switch_gap_ms) and b0 - a0 == pytest.approx(120.0)
+    assert a0 == pytest.approx(start + 100.0 + LIMITS.switch_gap_ms) and b0 - a0 == pytest.approx(120.0)
     assert b1 - a1 == pytest.approx(45.0)
-    assert open_intervals(ev, "c2_exhaust")[-1][1] == pytest.approx(170.0)
+    assert open_intervals(ev, "c2_exhaust")[-1][1] == pytest.approx(start + 170.0)
     assert not interlock_violations(ev, 8)
 
 
@@ -173,7 +194,8 @@ def test_set_limits_out_of_bounds_is_refused(rig):
 def test_random_frames_never_break_interlocks():
     rng = np.random.default_rng(3)
     emu = DeviceEmulator()
-    now = 0
+    now = (emu.limits.full_vent_ms + 100) * 1000  # past the boot vent, which holds off inflates
+    emu.advance(now)
     for k in range(3000):
         now += int(rng.integers(0, 3000))
         n = int(rng.integers(1, 4))

@@ -163,3 +163,11 @@ def test_tabulated_pressure_after_matches_the_ode():
             want = float(simulate(p0, kind, ms / 1000.0, curve, params))
             assert model.pressure_after(0, p0, kind, ms) == pytest.approx(want, abs=1.0), (p0, kind, ms)
     assert model._pressure_cache == {}  # all answered from the table
+
+
+def test_a_full_vent_too_short_to_empty_a_chamber_is_refused():
+    # 100 ms is above the firmware's floor, but leaves ~18 kPa of a 50 kPa charge: the observer
+    # and the firmware's budget would count such a "full vent" as empty.
+    with pytest.raises(InputError, match="full_vent_ms: 100 ms of exhaust leaves chamber 0 at"):
+        InflationModel(synthetic_volume_curve(), CalibrationParams(), 2, max_pulse_ms=2000, full_vent_ms=100)
+    InflationModel(synthetic_volume_curve(), CalibrationParams(), 2, max_pulse_ms=2000, full_vent_ms=1500)

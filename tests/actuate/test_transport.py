@@ -10,7 +10,7 @@ import pytest
 
 from pneu_ros.actuate.client import ValveArrayClient
 from pneu_ros.actuate.emulator import DeviceEmulator
-from pneu_ros.actuate.protocol import MessageType
+from pneu_ros.actuate.protocol import Limits, MessageType
 from pneu_ros.actuate.transport import SerialTransport
 from pneu_ros.errors import HardwareError, InputError
 
@@ -70,8 +70,9 @@ def pty_device():
 
 def test_request_retries_and_duplicate_is_not_reexecuted(pty_device):
     transport = SerialTransport(pty_device.path, timeout=0.1, retries=3)
-    client = ValveArrayClient(transport)
+    client = ValveArrayClient(transport, limits=Limits(full_vent_ms=100))
     client.connect()
+    client.wait_vented(timeout_s=5.0)  # the boot vent, before any inflate is accepted
     pty_device.drop_frames = 1  # the first PULSE never arrives: retransmitted with the same seq
     client.pulse(2, "inflate", 30)
     pty_device.corrupt_replies = 1  # the device's answer is damaged: the host retransmits

@@ -29,11 +29,14 @@ def device(firmware_built):
     # Generous: a retransmission caused only by a slow simulator would make two streams differ.
     transport = SerialTransport(sim.pty_path, timeout=1.0, retries=3)
     client = ValveArrayClient(transport, limits=TEST_LIMITS)
-    # What connect() wrote (HELLO, SET_LIMITS, and any retransmission a loaded machine caused).
+    # What connect() and the wait for the boot vent wrote (HELLO, SET_LIMITS, STATUS polls, and
+    # any retransmission a loaded machine caused).
     transport.connect_writes = []
     transport.on_write = transport.connect_writes.append
     try:
         client.connect()
+        # The boot vent holds off inflates until it has run full_vent_ms (TEST_LIMITS: 200 ms).
+        client.wait_vented(timeout_s=20.0, poll_s=0.02)
         transport.on_write = None
         yield sim, client, transport
     finally:

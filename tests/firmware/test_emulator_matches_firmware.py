@@ -56,12 +56,13 @@ def test_emulator_matches_firmware_on_one_command_stream(device):
     firmware_events = [e for e in settle_log(sim) if e.t_ms > 0]
     rx_times = sim.rx_frame_times()
 
-    # Replay: the fixture's connect frames first (HELLO, SET_LIMITS), then the recorded ones.
+    # Replay: the fixture's frames first (HELLO, SET_LIMITS, STATUS until vented), then the recorded ones.
     # The harness feeds 500 mV to the sensor inputs: 102 counts of the 10-bit ADC at 5 V.
     emulator = DeviceEmulator(sensor=lambda chamber, now_us: round(500 / 5000 * 1023))
     replay_answers = []
     connect = list(transport.connect_writes)
-    assert [FrameSplitter().feed(f)[0].type for f in connect] == [MessageType.HELLO, MessageType.SET_LIMITS]
+    kinds = [FrameSplitter().feed(f)[0].type for f in connect]
+    assert kinds[:2] == [MessageType.HELLO, MessageType.SET_LIMITS] and set(kinds[2:]) == {MessageType.STATUS}
     assert len(rx_times) == start + len(written) and start == len(connect)
     for frame, t_ms in zip(connect + written, rx_times, strict=True):
         for item in FrameSplitter().feed(emulator.feed(frame, int(round(t_ms * 1000)))):

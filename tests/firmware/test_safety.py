@@ -128,3 +128,29 @@ def test_limits_yaml_within_firmware_bounds():
     from pneu_ros.actuate.hardware import load_hardware_config
 
     assert isinstance(load_hardware_config().limits, Limits)
+
+
+def test_after_boot_inflates_wait_until_the_boot_vent_has_run(firmware_built):
+    """A reset must not refill the inflate budget (the chambers may still hold pressure): the
+    boot vent counts as a full vent only once it has run full_vent_ms."""
+    from pneu_ros.actuate.client import ValveArrayClient
+    from pneu_ros.actuate.simulator import FirmwareSimulator
+    from pneu_ros.actuate.transport import SerialTransport
+
+    sim = FirmwareSimulator(build=False).start()
+    try:
+        sim.wait_sim_time(50.0)  # the sketch has enabled its UART
+        client = ValveArrayClient(SerialTransport(sim.pty_path, timeout=1.0, retries=3), limits=TEST_LIMITS)
+        client.connect()
+        assert all(c.budget_used_ms == 30000 for c in client.status().chambers)  # the ceiling: spent
+        booted_ms = sim.sim_time_ms()
+        with pytest.raises(CommandRefused, match="BUDGET"):
+            client.pulse(0, "inflate", 10)
+        client.wait_vented(timeout_s=20.0, poll_s=0.02)
+        # Credited once the exhaust pins (opened at boot) have been open full_vent_ms.
+        assert sim.sim_time_ms() >= TEST_LIMITS.full_vent_ms
+        assert sim.sim_time_ms() - booted_ms < TEST_LIMITS.full_vent_ms + 150
+        client.pulse(0, "inflate", 10)
+        client.close()
+    finally:
+        sim.cleanup()

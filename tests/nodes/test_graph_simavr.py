@@ -184,6 +184,7 @@ def test_configure_vents_a_board_that_still_holds_pressure(ros, simulator, tmp_p
     earlier = ValveArrayClient(SerialTransport(simulator.pty_path, timeout=0.3, retries=3),
                                limits=dataclasses.replace(load_hardware_config().limits, heartbeat_ms=5000))
     earlier.connect()
+    earlier.wait_vented(timeout_s=20.0)  # the boot vent holds off inflates until it has run full_vent_ms
     earlier.pulse(0, "inflate", 100)
     time.sleep(0.3)
     earlier.close()

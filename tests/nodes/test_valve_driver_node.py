@@ -197,6 +197,47 @@ def test_new_design_drops_old_curves_and_names_are_checked(ros, tmp_path):
     assert ros.stop(proc) == 0
 
 
+def test_a_new_design_continues_from_what_the_valves_hold(ros):
+    """A second bundle on the same valves: its driver takes over the first one's pressure
+    estimate, so the same 20 kPa target needs no second full inflate (from 0 Pa it would nearly
+    double the pressure)."""
+    node = ros.node("design_switch_test")
+    curve = synthetic_volume_curve()
+
+    def serve(_request, response):
+        response.success = True
+        response.curves = [VolumeCurveMsg(chamber_name="chamber_0", pressures=curve.pressures.tolist(),
+                                          volumes=curve.volumes.tolist())]
+        return response
+
+    node.create_service(GetVolumeCurves, "/simulation_node/get_volume_curves", serve)
+    proc = ros.start("valve_driver_node", parameters={"port": "emulator://", "autostart": True})
+    design_pub = node.create_publisher(Design, topics.DESIGN, qos.LATCHED)
+    pose_pub = node.create_publisher(PoseTarget, topics.POSE_TARGET, qos.COMMANDS)
+    commands: list[ValveCommand] = []
+    node.create_subscription(ValveCommand, topics.VALVE_COMMANDS, commands.append, qos.COMMANDS)
+    design_pub.publish(Design(bundle_path="/bundles/one", chamber_names=["chamber_0"], target_names=["a"],
+                              pressures=[20e3]))
+    assert ros.spin_until(lambda: "ready:" in ros.log_of(proc) and pose_pub.get_subscription_count() > 0), \
+        ros.log_of(proc)
+    pose_pub.publish(PoseTarget(index=0, step=0))
+    assert ros.spin_until(lambda: len(commands) >= 1), ros.log_of(proc)
+    assert list(commands[0].actions) == [ValveCommand.INFLATE]
+    ros.spin_until(lambda: False, timeout=0.5)  # the inflate has run in full
+    design_pub.publish(Design(bundle_path="/bundles/two", chamber_names=["chamber_0"], target_names=["a"],
+                              pressures=[20e3]))
+    assert ros.spin_until(lambda: "dropping the V(p) curves" in ros.log_of(proc)), ros.log_of(proc)
+    assert ros.spin_until(lambda: "ready:" in ros.log_of(proc).split("dropping the V(p) curves")[-1]), \
+        ros.log_of(proc)
+    pose_pub.publish(PoseTarget(index=0, step=1))
+    assert ros.spin_until(lambda: len(commands) >= 2), ros.log_of(proc)
+    # At most a correction of the first pulse's 1 ms quantization (plus the valve dead time).
+    assert commands[1].actions[0] == ValveCommand.HOLD or \
+        commands[1].durations[0] < 0.2 * commands[0].durations[0], (list(commands[0].durations),
+                                                                     list(commands[1].durations))
+    assert ros.stop(proc) == 0
+
+
 def test_curve_file_for_other_chambers_is_refused(ros, tmp_path):
     curves = write_curves(tmp_path / "curves.json", 2, names=["chamber_1", "chamber_0"])
     proc = ros.start("valve_driver_node", parameters={"port": "emulator://", "autostart": True,
