@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from ..errors import HardwareError, InputError, RefusedError
 from .client import ValveArrayClient
+from .hardware import SerialParams
 from .model import InflationModel, ObserverState, PressureObserver, VolumeCurve
 from .protocol import PulseCommand
 from .sequence import REST_INDEX
@@ -30,15 +31,28 @@ from .transport import EmulatorTransport, SerialTransport, Transport
 EMULATOR_URL = "emulator://"
 
 
+def settle_time(url: str, open_settle_s: float) -> float:
+    """Seconds to wait after opening ``url`` before the first frame: ``open_settle_s`` for a port
+    that may be a real board (opening it resets an Uno, whose bootloader then runs), 0 for a
+    pseudo-terminal (``pneu firmware sim``) or a network socket, which never reset."""
+    if url.startswith(("socket://", "rfc2217://", "loop://")) or os.path.realpath(url).startswith("/dev/pts/"):
+        return 0.0
+    return open_settle_s
+
+
 def open_transport(url: str, baudrate: int = 115200, timeout_s: float = 0.25, retries: int = 3,
-                   open_settle_s: float = 0.0) -> Transport:
+                   serial: SerialParams | None = None) -> Transport:
     """A transport for ``url``: ``emulator://`` is the in-process device emulator; anything
-    else is a pyserial URL (``/dev/ttyACM0``, a simulator pty, ``socket://host:port``)."""
+    else is a pyserial URL (``/dev/ttyACM0``, a simulator pty, ``socket://host:port``), opened
+    with ``serial``'s reconnect backoff and settle time (see :func:`settle_time`)."""
     if not url:
         raise InputError("port: empty; give a pyserial URL such as /dev/ttyACM0, or emulator://")
     if url == EMULATOR_URL:
         return EmulatorTransport()
-    return SerialTransport(url, baudrate=baudrate, timeout=timeout_s, retries=retries, open_settle_s=open_settle_s)
+    s = serial or SerialParams()
+    return SerialTransport(url, baudrate=baudrate, timeout=timeout_s, retries=retries,
+                           reconnect_attempts=s.reconnect_attempts, backoff_s=s.backoff_s,
+                           backoff_max_s=s.backoff_max_s, open_settle_s=settle_time(url, s.open_settle_s))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -133,12 +133,11 @@ def drive_graph(bundle: Path, sequence: Path, n_steps: int, hold: float, out: Pa
     import subprocess
     import sys
 
-    from ..actuate.hardware import load_calibration
     from ..actuate.simulator import FirmwareSimulator, read_pin_log
     from ..errors import PneuError
     from ..graph import GraphProcesses, GraphSpec
     from ..nodes.graph_client import GraphClient
-    from ..optimize.bundle import load_design_bundle
+    from .graph import simulated_supply_pressure
 
     bag, pin_log, logs = out / "run_bag", out / "valve_pins.csv", out / "logs"
     if bag.exists():
@@ -151,9 +150,8 @@ def drive_graph(bundle: Path, sequence: Path, n_steps: int, hold: float, out: Pa
         # On the firmware's clock (published below): simulated time lags the wall on a busy machine.
         "pose_sequencer_node": {"sequence_file": str(sequence), "autostart": False, "use_sim_time": True},
         "valve_driver_node": {"autostart": True}}
-    # The tank is simulated too: regulate it above the design's highest pressure, since the driver
-    # refuses a target above its supply. On a real rig the regulator's setting is the limit.
-    supply = max(load_calibration().supply_pressure, 1.25 * float(load_design_bundle(bundle).pressures.max()))
+    # The tank is simulated too: regulated above the design's highest pressure.
+    supply = simulated_supply_pressure(bundle)
     overrides["valve_driver_node"]["supply_pressure"] = supply
     say(f"simulated tank regulated at {supply / 1e3:.1f} kPa gauge")
     with FirmwareSimulator(pin_log=pin_log) as simulator:

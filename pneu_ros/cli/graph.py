@@ -68,11 +68,18 @@ def run(args: argparse.Namespace) -> int:
             stack.callback(clock.close)
             clock.publish_clock(lambda: simulator.sim_time_ms() / 1000.0)
             print(f"firmware in simavr on {simulator.pty_path}; /clock follows its simulated time")
+            if args.bundle:
+                supply = simulated_supply_pressure(bundle)
+                overrides["valve_driver_node"]["supply_pressure"] = supply
+                print(f"simulated tank regulated at {supply / 1e3:.1f} kPa gauge (above the design's pressures)")
         elif args.port:
             overrides["valve_driver_node"]["port"] = args.port
         spec = GraphSpec.from_file(args.params, overrides)
         graph = stack.enter_context(GraphProcesses(spec, args.log_dir))
         print(f"graph started: {', '.join(spec.nodes)}; logs in {Path(args.log_dir).resolve()}; Ctrl-C stops")
+        if not args.sequence:
+            print("no --sequence: drive it by publishing a sequence to /pose_sequencer_node/script and calling "
+                  "/pose_sequencer_node/start (README, \"Scripting a sequence\"), or restart with --sequence FILE")
         started = time.monotonic()
 
         def running() -> bool:
@@ -113,3 +120,15 @@ def start_sequence_when_ready(running: Callable[[], bool]) -> None:
             return
     finally:
         client.close()
+
+
+def simulated_supply_pressure(bundle: object) -> float:
+    """Gauge pressure (Pa) of the simulated tank for a design bundle directory: the calibration's
+    supply, raised to 1.25 times the design's highest pressure. The valve driver refuses a target
+    above its supply; on a real rig the regulator's setting is the limit and nothing is raised."""
+    from ..actuate.hardware import load_calibration
+    from ..optimize.bundle import load_design_bundle
+
+    designed = float(load_design_bundle(bundle).pressures.max(initial=0.0))  # type: ignore[arg-type]
+    return max(load_calibration().supply_pressure, 1.25 * designed)
+

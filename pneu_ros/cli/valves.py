@@ -27,20 +27,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 
 
 def run(args: argparse.Namespace) -> int:
-    import os
     import time
 
     from ..actuate.client import ValveArrayClient
+    from ..actuate.driver import settle_time
     from ..actuate.hardware import load_hardware_config
     from ..actuate.protocol import ChamberState, FaultFlag
     from ..actuate.transport import SerialTransport
 
     cfg = load_hardware_config(args.config)
     s = cfg.serial
-    settle = args.settle
-    if settle is None:
-        # A pseudo-terminal is never a board that resets when opened.
-        settle = 0.0 if os.path.realpath(args.port).startswith("/dev/pts/") else s.open_settle_s
+    settle = settle_time(args.port, s.open_settle_s) if args.settle is None else args.settle
     transport = SerialTransport(args.port, baudrate=s.baudrate, timeout=s.timeout_s, retries=s.retries,
                                 reconnect_attempts=s.reconnect_attempts, backoff_s=s.backoff_s,
                                 backoff_max_s=s.backoff_max_s,

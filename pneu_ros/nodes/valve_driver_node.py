@@ -36,7 +36,7 @@ from ..actuate.hardware import load_calibration, load_hardware_config
 from ..actuate.model import CalibrationParams, InflationModel, VolumeCurve
 from ..actuate.protocol import Limits
 from ..config import config_dir
-from ..errors import PneuError
+from ..errors import InputError, PneuError
 from . import qos, topics
 from .runner import run_node
 
@@ -128,8 +128,13 @@ class ValveDriverNode(LifecycleNode):
             calibration = load_calibration(calibration_file)
             if self.get_parameter("supply_pressure").value > 0:
                 calibration = dataclasses.replace(calibration, supply_pressure=self.get_parameter("supply_pressure").value)
+            heartbeat_period = self.get_parameter("heartbeat_period").value
+            if heartbeat_period * 1000.0 > limits.heartbeat_ms / 3.0:
+                raise InputError(f"heartbeat_period: {heartbeat_period} s is more than a third of the device's "
+                                 f"heartbeat_ms {limits.heartbeat_ms}: one late beat would vent every chamber")
             transport = open_transport(self.get_parameter("port").value, self.get_parameter("baud").value,
-                                       self.get_parameter("link_timeout").value, self.get_parameter("retries").value)
+                                       self.get_parameter("link_timeout").value, self.get_parameter("retries").value,
+                                       hardware.serial)
             client = ValveArrayClient(transport, limits=limits)
             client.on_handshake = lambda _info: self._on_rehandshake(client)
             started = time.monotonic()
@@ -313,6 +318,13 @@ class ValveDriverNode(LifecycleNode):
             # "ready" once per driver; a rebuild (new limits, the same design again) only updates it.
             self.get_logger().info(f"{'ready' if old is None else 'updated'}: {len(self._table.chamber_names)} "
                                    f"chamber(s), {len(self._table.target_names)} target(s)")
+            supply = self._calibration.supply_pressure  # type: ignore[union-attr]
+            beyond = [name for name, row in zip(self._table.target_names, self._table.pressures) if row.max() > supply]
+            if beyond:
+                self.get_logger().warning(
+                    f"target(s) {', '.join(beyond)} ask up to {self._table.pressures.max() / 1e3:.1f} kPa gauge, above "
+                    f"the supply pressure {supply / 1e3:.1f} kPa: they will be refused (raise the regulator and "
+                    f"supply_pressure, or design with --set optimize.max_pressure=...)")
         except PneuError as exc:
             self.get_logger().error(f"driver: {exc}")
 

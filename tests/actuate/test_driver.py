@@ -214,3 +214,21 @@ def test_take_over_needs_the_same_chambers():
     new = PoseDriver(old.client, model, PressureTable(("chamber_0",), ("a",), np.array([[20e3]])), clock=clock)
     with pytest.raises(InputError, match="2 chamber"):
         new.take_over(old)
+
+
+def test_settle_time_is_zero_for_links_that_never_reset_a_board(tmp_path):
+    import os
+    import pty
+
+    from pneu_ros.actuate.driver import settle_time
+
+    assert settle_time("/dev/ttyACM0", 2.0) == 2.0  # a real Uno resets when its port opens
+    assert settle_time("socket://localhost:5000", 2.0) == 0.0
+    master, slave = pty.openpty()
+    try:
+        link = tmp_path / "uart"
+        link.symlink_to(os.ttyname(slave))  # as `pneu firmware sim` links its pty
+        assert settle_time(str(link), 2.0) == 0.0
+    finally:
+        os.close(master)
+        os.close(slave)

@@ -98,12 +98,13 @@ def test_graph_sim_times_the_sequence_on_the_firmware_clock(ros, bundle_dir, tmp
     from pneu_ros.actuate.simulator import open_intervals, read_pin_log
     from pneu_ros.nodes import qos, topics
 
-    sequence, params = _sequence_and_params(bundle_dir, tmp_path, 0.4)
+    sequence, _ = _sequence_and_params(bundle_dir, tmp_path, 0.4)
     node = ros.node("listener")
     targets: list[PoseTarget] = []
     node.create_subscription(PoseTarget, topics.POSE_TARGET, targets.append, qos.COMMANDS)
     pins = tmp_path / "pins.csv"
-    proc = subprocess.Popen([str(VENV_BIN / "pneu"), "graph", "--params", str(params), "--bundle", str(bundle_dir),
+    # No --params: with --sim the graph regulates the simulated tank above the design's pressures.
+    proc = subprocess.Popen([str(VENV_BIN / "pneu"), "graph", "--bundle", str(bundle_dir),
                              "--sim", "--pin-log", str(pins), "--sequence", str(sequence),
                              "--log-dir", str(tmp_path / "logs")],
                             env=ros.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -119,4 +120,7 @@ def test_graph_sim_times_the_sequence_on_the_firmware_clock(ros, bundle_dir, tmp
     # ... and the hold is timed on it: steps are due at multiples of the hold from the start, and
     # each is stamped at the poll that finds it due (every 5 ms, on a clock updated every 5 ms).
     assert abs(stamps[1] - stamps[0] - 0.4) <= 0.03, stamps
-    assert open_intervals(read_pin_log(pins), "c0_inflate") or open_intervals(read_pin_log(pins), "c0_exhaust")
+    # The first target inflated: its pressure is above the calibration's 50 kPa supply, which the
+    # driver would refuse.
+    assert "simulated tank regulated at" in output
+    assert open_intervals(read_pin_log(pins), "c0_inflate"), output

@@ -105,6 +105,15 @@ def test_bad_port_fails_configure_with_one_line(ros):
     assert "/dev/does-not-exist" in log
 
 
+def test_a_heartbeat_period_the_watchdog_would_trip_on_fails_configure(ros):
+    proc = ros.start("valve_driver_node", parameters={"port": "emulator://", "autostart": True,
+                                                      "heartbeat_timeout_ms": 300, "heartbeat_period": 0.25})
+    assert proc.wait(20) == 2
+    log = ros.log_of(proc)
+    assert "Traceback" not in log
+    assert "heartbeat_period: 0.25 s is more than a third of the device's heartbeat_ms 300" in log
+
+
 def test_soak_ten_thousand_pose_steps_none_lost_or_reordered(ros, tmp_path):
     """A sequence scripted over the sequencer's topic drives the valve driver at 500 steps/s."""
     curves = write_curves(tmp_path / "curves.json", 2)
