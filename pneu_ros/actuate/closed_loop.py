@@ -47,10 +47,15 @@ class HysteresisController:
 
 
 def read_sensor(client: ValveArrayClient, chamber: int, sensor: SensorParams) -> float:
-    """The chamber's pressure (Pa gauge) from a STATUS request; HardwareError without a sensor."""
+    """The chamber's pressure (Pa gauge) from a STATUS request; HardwareError without a sensor,
+    or when the reading cannot come from a connected one (see :meth:`SensorParams.plausible`)."""
     raw = client.status().chambers[chamber].pressure_raw
     if raw is None:
         raise HardwareError(f"chamber {chamber} has no pressure sensor")
+    if not sensor.plausible(raw):
+        raise HardwareError(f"chamber {chamber}: pressure sensor reads {raw} counts, outside "
+                            f"[{sensor.offset_counts - sensor.ZERO_MARGIN_COUNTS:.0f}, {sensor.ADC_TOP}) "
+                            f"(disconnected or shorted?)")
     return sensor.to_pascal(raw)
 
 

@@ -49,6 +49,21 @@ class SensorParams:
     offset_counts: float = 102.4
     pa_per_count: float = 122.0703125
 
+    # A ratiometric sensor never reads far below its zero, nor at the ADC's top, while it works:
+    # such a reading is a broken wire, and a closed loop trusting it would inflate to its timeout.
+    ZERO_MARGIN_COUNTS = 20
+    ADC_TOP = 1023
+
+    def __post_init__(self) -> None:
+        if not self.pa_per_count > 0:
+            raise InputError(f"sensor.pa_per_count: must be > 0, got {self.pa_per_count}")
+        if not 0 <= self.offset_counts < self.ADC_TOP:
+            raise InputError(f"sensor.offset_counts: must lie in [0, {self.ADC_TOP}), got {self.offset_counts}")
+
+    def plausible(self, counts: int) -> bool:
+        """Whether a raw ADC reading can come from a connected sensor."""
+        return self.offset_counts - self.ZERO_MARGIN_COUNTS <= counts < self.ADC_TOP
+
     def to_pascal(self, counts: int) -> float:
         return (counts - self.offset_counts) * self.pa_per_count
 

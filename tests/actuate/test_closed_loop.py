@@ -70,3 +70,21 @@ def test_closed_loop_reaches_target_through_emulator():
         assert abs(plant.pressure(transport.now_us()) - target) <= params.hysteresis_pa + sensor.pa_per_count
     with pytest.raises(HardwareError, match="no pressure sensor"):
         read_sensor(client, 5, sensor)
+
+
+@pytest.mark.parametrize("raw", [0, 60, 1023])
+def test_an_implausible_sensor_reading_is_refused(raw):
+    """A broken wire reads 0 (-12.5 kPa) or the ADC's top: the closed loop would inflate on it."""
+    emulator = DeviceEmulator(sensor=lambda chamber, now_us: raw)
+    client = ValveArrayClient(EmulatorTransport(emulator, ManualClock()))
+    client.connect()
+    with pytest.raises(HardwareError, match=f"reads {raw} counts.*disconnected"):
+        read_sensor(client, 0, SensorParams())
+    assert SensorParams().plausible(102) and SensorParams().plausible(1022)
+
+
+def test_sensor_parameters_are_checked():
+    with pytest.raises(InputError, match="sensor.pa_per_count"):
+        SensorParams(pa_per_count=0.0)
+    with pytest.raises(InputError, match="sensor.offset_counts"):
+        SensorParams(offset_counts=2000)
