@@ -92,6 +92,11 @@ def test_overrides_and_yaml_errors(tmp_path):
         apply_overrides(data, ["frame.radius=1"])
     with pytest.raises(InputError, match="expected key=value"):
         apply_overrides(data, ["frame.edge_length"])
+    with pytest.raises(InputError, match=r"--set 'frame.edge_length=6mm': frame.edge_length is a number, got '6mm'"):
+        apply_overrides(data, ["frame.edge_length=6mm"])
+    with pytest.raises(InputError, match="is true or false"):
+        apply_overrides({"fabricate": {"simulate": True}}, ["fabricate.simulate=1"])
+    assert apply_overrides({"fabricate": {"simulate": True}}, ["fabricate.simulate=false"])["fabricate"]["simulate"] is False
     bad = tmp_path / "bad.yaml"
     bad.write_text("a: [1, 2\n")
     with pytest.raises(InputError, match="bad.yaml: not valid YAML"):
