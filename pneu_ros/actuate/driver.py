@@ -261,7 +261,7 @@ class PoseDriver:
         except RefusedError:
             raise  # refused as a whole: the previous pulses run on
         except HardwareError:
-            # No answer: the device may have run the frame or not. Vent, and estimate from the supply.
+            # No answer: the device may have run the frame or not. Vent, and wait for it to empty.
             with contextlib.suppress(HardwareError):
                 self.vent_unknown("a PULSE that got no answer")
             raise

@@ -143,11 +143,12 @@ class ValveDriverNode(LifecycleNode):
             try:
                 # The board may still hold pressure from an earlier session (a real Uno resets
                 # and vents when the port opens, a simulator or a USB bridge may not), while a
-                # new driver's estimate starts at 0 Pa: vent, until the device counts it as a full
-                # vent, so that both agree.
-                # Not published as a ValveCommand, since no pose target caused it.
+                # new driver's estimate starts at 0 Pa: vent until the device counts it as a full
+                # vent, so that both agree. Not published as a ValveCommand, since no pose
+                # target caused it.
                 client.vent_all()
-                client.wait_vented(3.0 * limits.full_vent_ms / 1000.0 + 2.0, min(0.05, limits.heartbeat_ms / 4000.0))
+                patience_s = 3.0 * limits.full_vent_ms / 1000.0 + 2.0
+                client.wait_vented(patience_s, poll_s=min(0.05, limits.heartbeat_ms / 4000.0))
             except PneuError:
                 client.close()
                 raise
@@ -173,8 +174,8 @@ class ValveDriverNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def _on_rehandshake(self, client: ValveArrayClient) -> None:
-        """The link was reset and the board said HELLO again: vent, and estimate from the supply
-        pressure until the vent has run (see PoseDriver.link_reset)."""
+        """The link was reset and the board said HELLO again: vent, and refuse pose targets until
+        the vent has run (see PoseDriver.link_reset)."""
         with self._lock:
             driver = self._driver or self._superseded
             if driver is not None:
