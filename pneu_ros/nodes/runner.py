@@ -11,8 +11,17 @@ from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from ..errors import PneuError
+
+
+# How often the spin loop returns to Python, where a SIGINT or SIGTERM is handled.
+SIGNAL_POLL_S = 0.1
+
+
+def _interrupt(_signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt
 
 
 def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -> int:
@@ -20,11 +29,15 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -
 
     A :class:`PneuError` or rclpy parameter error raised while the node is built (a bad or
     out-of-range parameter, an unreadable file) is reported in one line with exit code 2.
-    ``on_process_exit`` (the valve driver's vent) runs with SIGINT and SIGTERM ignored, so a
-    second Ctrl-C cannot cut it short. try/finally rather than ``with rclpy.init()``
-    keeps this working on Jazzy's rclpy 7.x.
+    SIGINT and SIGTERM stop the spin here rather than in rclpy's own handler, which would shut
+    the context down at once: the callbacks still running finish, then ``on_process_exit`` (the
+    valve driver's vent) runs while the node can still log and publish, with both signals
+    ignored so that a second Ctrl-C cannot cut it short. try/finally rather than
+    ``with rclpy.init()`` keeps this working on Jazzy's rclpy 7.x.
     """
-    rclpy.init(args=list(args) if args is not None else sys.argv)
+    rclpy.init(args=list(args) if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
     node: Node | None = None
     try:
         try:
@@ -35,10 +48,11 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -
         executor = MultiThreadedExecutor(num_threads=4)
         executor.add_node(node)
         try:
-            executor.spin()
+            while rclpy.ok():
+                executor.spin_once(timeout_sec=SIGNAL_POLL_S)
         except RCLError:
-            # A shutdown (SIGINT/SIGTERM) between the executor's context check and its wait set
-            # surfaces as "context is not valid": that is the shutdown path, not a failure.
+            # A shutdown from elsewhere (rclpy.shutdown) between the executor's context check and
+            # its wait set surfaces as "context is not valid": the shutdown path, not a failure.
             if rclpy.ok():
                 raise
             raise ExternalShutdownException() from None

@@ -51,7 +51,7 @@ def test_graph_bad_bundle_is_one_line_exit_2(ros, tmp_path):
     assert not (tmp_path / "logs").exists()
 
 
-def _sequence_and_params(bundle_dir, tmp_path, hold: float):
+def _sequence_and_params(bundle_dir, tmp_path, hold: float, loop: bool = False):
     """A two-step sequence (the design's first target, then rest) and a graph.yaml whose tank is
     regulated above the design's pressures (the driver refuses a target above its supply)."""
     import json
@@ -61,8 +61,8 @@ def _sequence_and_params(bundle_dir, tmp_path, hold: float):
 
     bundle = load_design_bundle(bundle_dir)
     sequence = tmp_path / "seq.yaml"
-    sequence.write_text(json.dumps({"steps": [{"target": bundle.target_names[0], "hold": hold},
-                                              {"target": "rest", "hold": hold}]}))
+    sequence.write_text(json.dumps({"loop": loop, "steps": [{"target": bundle.target_names[0], "hold": hold},
+                                                            {"target": "rest", "hold": hold}]}))
     params = tmp_path / "graph.yaml"
     params.write_text(config_path("graph.yaml").read_text().replace(
         "supply_pressure: 0.0", f"supply_pressure: {1.25 * float(bundle.pressures.max()):.1f}"))
@@ -98,7 +98,7 @@ def test_graph_sim_times_the_sequence_on_the_firmware_clock(ros, bundle_dir, tmp
     from pneu_ros.actuate.simulator import open_intervals, read_pin_log
     from pneu_ros.nodes import qos, topics
 
-    sequence, _ = _sequence_and_params(bundle_dir, tmp_path, 0.4)
+    sequence, _ = _sequence_and_params(bundle_dir, tmp_path, 0.4, loop=True)
     node = ros.node("listener")
     targets: list[PoseTarget] = []
     node.create_subscription(PoseTarget, topics.POSE_TARGET, targets.append, qos.COMMANDS)
@@ -109,17 +109,19 @@ def test_graph_sim_times_the_sequence_on_the_firmware_clock(ros, bundle_dir, tmp
                              "--log-dir", str(tmp_path / "logs")],
                             env=ros.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        assert ros.spin_until(lambda: len(targets) >= 2, timeout=180)
+        assert ros.spin_until(lambda: len(targets) >= 3, timeout=180)
         ros.spin_until(lambda: False, timeout=1.0)
     finally:
         output = _stop(proc, signal.SIGINT)
     assert proc.returncode == 0, output
     # Stamped on the firmware's clock, which starts at its boot (the wall clock is ~1.8e9 s) ...
-    stamps = [t.header.stamp.sec + t.header.stamp.nanosec * 1e-9 for t in targets[:2]]
+    stamps = [t.header.stamp.sec + t.header.stamp.nanosec * 1e-9 for t in targets[:3]]
     assert 0.0 < stamps[0] < 600.0, stamps
     # ... and the hold is timed on it: steps are due at multiples of the hold from the start, and
     # each is stamped at the poll that finds it due (every 5 ms, on a clock updated every 5 ms).
-    assert abs(stamps[1] - stamps[0] - 0.4) <= 0.03, stamps
+    # The second and third: the first is published by the start service, whose call can be late
+    # on a loaded machine, and the schedule runs from the start.
+    assert abs(stamps[2] - stamps[1] - 0.4) <= 0.03, stamps
     # The first target inflated: its pressure is above the calibration's 50 kPa supply, which the
     # driver would refuse.
     assert "simulated tank regulated at" in output
