@@ -21,6 +21,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -248,6 +249,11 @@ class ValveDriverNode(LifecycleNode):
             self.get_logger().error(f"design: {exc}")
             return
         with self._lock:
+            current = self._table
+            if (current is not None and msg.bundle_path == self._bundle_path
+                    and (current.chamber_names, current.target_names) == (table.chamber_names, table.target_names)
+                    and np.array_equal(current.pressures, table.pressures)):
+                return  # the same design again (a latched topic delivers it to every new subscription)
             if self._bundle_path is not None and msg.bundle_path != self._bundle_path and not self._curves_from_file:
                 # Another design: the V(p) curves of the old one no longer apply; ask again.
                 self.get_logger().info(f"new design {msg.bundle_path!r}: dropping the V(p) curves of "
