@@ -284,20 +284,24 @@ class ValveDriverNode(LifecycleNode):
             future.add_done_callback(self._on_curves)
 
     def _on_curves(self, future) -> None:  # type: ignore[no-untyped-def]
-        self._curves_pending = False
-        response = future.result()
-        if response is None or not response.success:
-            self.get_logger().error(f"V(p) curves: {getattr(response, 'message', 'no answer')}")
-            return
+        # Pending until the curves are stored: the poll timer, which runs meanwhile, would
+        # otherwise ask again while this answer is being turned into a driver.
         try:
-            curves = [VolumeCurve(list(c.pressures), list(c.volumes)) for c in response.curves]
-        except PneuError as exc:
-            self.get_logger().error(f"V(p) curves: {exc}")
-            return
-        with self._lock:
-            self._curves = curves
-            self._curve_names = [c.chamber_name for c in response.curves]
-            self._rebuild_driver()
+            response = future.result()
+            if response is None or not response.success:
+                self.get_logger().error(f"V(p) curves: {getattr(response, 'message', 'no answer')}")
+                return
+            try:
+                curves = [VolumeCurve(list(c.pressures), list(c.volumes)) for c in response.curves]
+            except PneuError as exc:
+                self.get_logger().error(f"V(p) curves: {exc}")
+                return
+            with self._lock:
+                self._curves = curves
+                self._curve_names = [c.chamber_name for c in response.curves]
+                self._rebuild_driver()
+        finally:
+            self._curves_pending = False
 
     def _rebuild_driver(self) -> None:
         if self._client is None or self._table is None or self._curves is None or self._limits is None:
