@@ -253,7 +253,7 @@ class ValveDriverNode(LifecycleNode):
             if (current is not None and msg.bundle_path == self._bundle_path
                     and (current.chamber_names, current.target_names) == (table.chamber_names, table.target_names)
                     and np.array_equal(current.pressures, table.pressures)):
-                return  # the same design again (a latched topic delivers it to every new subscription)
+                return  # the same design again (a restarted design_node publishes it anew)
             if self._bundle_path is not None and msg.bundle_path != self._bundle_path and not self._curves_from_file:
                 # Another design: the V(p) curves of the old one no longer apply; ask again.
                 self.get_logger().info(f"new design {msg.bundle_path!r}: dropping the V(p) curves of "
