@@ -120,8 +120,13 @@ def read_design_inputs(rest_path: str | os.PathLike[str], target_paths: Sequence
         v, f = read_surface(path, units=units)
         if v.shape != rest_v.shape:
             raise InputError(f"{path}: has {len(v)} vertices, but {rest_path} has {len(rest_v)}")
-        if f.shape != rest_f.shape or (f != rest_f).any():
-            raise InputError(f"{path}: faces differ from {rest_path}'s (targets must share its connectivity)")
+        if f.shape != rest_f.shape:
+            raise InputError(f"{path}: has {len(f)} faces, but {rest_path} has {len(rest_f)} (targets must "
+                             f"share its connectivity)")
+        if (f != rest_f).any():
+            first = int(np.flatnonzero((f != rest_f).any(axis=1))[0])
+            raise InputError(f"{path}: face {first} is {f[first].tolist()}, in {rest_path} {rest_f[first].tolist()} "
+                             f"(targets must share its connectivity)")
         targets.append(v)
     return rest_v, rest_f, targets, target_names_from_paths(target_paths)
 

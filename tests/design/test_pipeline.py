@@ -120,6 +120,13 @@ def test_read_design_inputs_reads_mm_and_names_bad_files(scene_files, scene, tmp
         read_design_inputs(rest, [fewer])
     with pytest.raises(InputError, match="missing.obj"):
         read_design_inputs(rest, [tmp_path / "missing.obj"])
+    # Same counts, other connectivity: the error names the first face that differs.
+    rewired = scene.faces.copy()
+    rewired[7] = rewired[7][[0, 2, 1]]
+    other = tmp_path / "rewired.obj"
+    write_surface(other, scene.rest_vertices, rewired, units="mm")
+    with pytest.raises(InputError, match=rf"rewired.obj: face 7 is {rewired[7].tolist()}".replace("[", r"\[")):
+        read_design_inputs(rest, [other])
 
 
 def test_stage_hashes_chain(scene) -> None:
