@@ -268,13 +268,19 @@ def simulate_bundle(bundle: DesignBundle, pressures: ArrayLike, fem_params: Any 
         rest = bundle.mesh.vertices
         return rest[: bundle.n_outer].copy(), solver.chamber_volumes(rest), True
     params = fem_params or FemParams()
-    result = solver.solve(p, x0, params)
-    if not result.converged and x0 is None and bundle.equilibria:
-        # Large designed pressures are reached by the optimizer through warm starts; from rest,
-        # Newton may not get there. Start again from the stored equilibrium of the target whose
-        # pressures are nearest.
-        nearest = int(np.argmin(np.linalg.norm(bundle.pressures - p, axis=1)))
-        result = solver.solve(p, bundle.equilibria[nearest], params)
+    if x0 is not None:
+        result = solver.solve(p, x0, params)
+    else:
+        # Large designed pressures are reached by the optimizer through warm starts, and from
+        # rest Newton may not get there (the demo's 724 kPa: 50 failing steps, 25 s; from the
+        # stored equilibrium: none). Start from the known state nearest in pressure, the rest
+        # shape or a target's optimized equilibrium, then try the others.
+        known = [(float(np.linalg.norm(p)), None)] + [
+            (float(np.linalg.norm(bundle.pressures[j] - p)), x) for j, x in enumerate(bundle.equilibria)]
+        for _, start in sorted(known, key=lambda item: item[0]):
+            result = solver.solve(p, start, params)
+            if result.converged:
+                break
     return result.x[: bundle.n_outer].copy(), np.asarray(result.chamber_volumes), bool(result.converged)
 
 

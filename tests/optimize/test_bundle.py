@@ -111,3 +111,27 @@ def test_volume_curve_approaches_a_failed_pressure_in_substeps_then_stops(bundle
     np.testing.assert_allclose(curve[:3], [1.0, 1.5, 3.0])
     assert np.isnan(curve[3:]).all()
     assert calls == [50e3, 200e3, 100e3, 150e3, 200e3, 400e3, 200e3 + 200e3 / 3]
+
+
+def test_simulation_starts_from_the_known_state_nearest_in_pressure(bundle_dir, monkeypatch) -> None:
+    """A designed pressure starts from the stored equilibrium (from rest Newton may fail at large
+    pressures, after its whole budget); a small one from rest; a failed start tries the other."""
+    from pneu_ros.optimize import bundle as bundle_module
+
+    bundle = load_design_bundle(bundle_dir[0])
+    real = bundle_module._bundle_solver(bundle)
+    starts = []
+
+    class Recording:
+        def __getattr__(self, name):
+            return getattr(real, name)
+
+        def solve(self, p, x0, params):
+            starts.append("rest" if x0 is None else "equilibrium")
+            return real.solve(p, x0, params)
+
+    monkeypatch.setattr(bundle_module, "_bundle_solver", lambda _bundle: Recording())
+    design = bundle.pressures[0]
+    assert simulate_bundle(bundle, design)[2] and starts == ["equilibrium"]
+    starts.clear()
+    assert simulate_bundle(bundle, 0.1 * design)[2] and starts == ["rest"]
