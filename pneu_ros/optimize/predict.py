@@ -1,8 +1,10 @@
 """Shape prediction for a finished design: what simulation_node serves, with no ROS in it.
 
 :class:`ShapePredictor` wraps a :class:`~pneu_ros.optimize.bundle.DesignBundle`: it simulates
-the design at commanded gauge pressures (warm-started from the nearest pressure it solved
-before, and cached, since a pose sequence repeats the same few pressure vectors), finds the
+the design at commanded gauge pressures (started from the known state nearest in pressure, the
+rest shape or a target's optimized equilibrium, see
+:func:`~pneu_ros.optimize.bundle.simulate_bundle`; and cached, since a pose sequence repeats
+the same few pressure vectors), finds the
 nearest target and its Hausdorff mismatch, and samples each chamber's V(p) curve for the
 valve driver's inflation-time model. The curves take tens of seconds to sweep, so they are
 saved in the bundle (``volume_curves.json``) and read back while the bundle and the sweep's
