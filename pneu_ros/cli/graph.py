@@ -124,11 +124,13 @@ def start_sequence_when_ready(running: Callable[[], bool]) -> None:
 
 def simulated_supply_pressure(bundle: object) -> float:
     """Gauge pressure (Pa) of the simulated tank for a design bundle directory: the calibration's
-    supply, raised to 1.25 times the design's highest pressure. The valve driver refuses a target
-    above its supply; on a real rig the regulator's setting is the limit and nothing is raised."""
+    supply, raised to ``DESIGN_PRESSURE_MARGIN`` (1.25) times the design's highest pressure, where
+    its V(p) curves end. The valve driver refuses a target above its supply; on a real rig the
+    regulator's setting is the limit and nothing is raised."""
     from ..actuate.hardware import load_calibration
     from ..optimize.bundle import load_design_bundle
+    from ..optimize.predict import DESIGN_PRESSURE_MARGIN
 
     designed = float(load_design_bundle(bundle).pressures.max(initial=0.0))  # type: ignore[arg-type]
-    return max(load_calibration().supply_pressure, 1.25 * designed)
+    return max(load_calibration().supply_pressure, DESIGN_PRESSURE_MARGIN * designed)
 

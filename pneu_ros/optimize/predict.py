@@ -30,6 +30,12 @@ from .bundle import VOLUME_CURVES_JSON, DesignBundle, bundle_checksum, simulate_
 from .metrics import bbox_diagonal, hausdorff_distance
 
 
+#: The V(p) curves reach this multiple of the highest designed pressure: a pulse never aims
+#: above a target, so this is the margin. The simulated rig's tank (``pneu graph --sim``, the
+#: demo) is regulated at the same multiple, so its curves cover every pressure it can reach.
+DESIGN_PRESSURE_MARGIN = 1.25
+
+
 @dataclasses.dataclass(frozen=True)
 class Prediction:
     """The simulated outer surface at ``pressures (C,)`` Pa: ``vertices (n_outer, 3)`` m (a
@@ -97,7 +103,7 @@ class ShapePredictor:
                                       n_samples=self.hausdorff_samples, relative_to=self._diagonal)
         return nearest, mismatch, placed[nearest]
 
-    def volume_curves(self, samples: int = 9, max_pressure_factor: float = 1.5,
+    def volume_curves(self, samples: int = 9, max_pressure_factor: float = DESIGN_PRESSURE_MARGIN,
                       min_max_pressure: float = 10e3, cache: bool = True
                       ) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
         """Per chamber ``(pressures (k,) Pa from 0, volumes (k,) m^3)``.

@@ -47,7 +47,7 @@ def test_bad_pressures_are_refused_by_name(bundle, pressures, message) -> None:
 def test_volume_curves_start_at_rest_and_grow(bundle) -> None:
     (pressures, volumes), = ShapePredictor(bundle).volume_curves(samples=4, cache=False)
     assert pressures[0] == 0.0 and np.all(np.diff(pressures) > 0)
-    assert pressures[-1] >= 1.5 * bundle.pressures[0, 0] - 1e-9
+    assert pressures[-1] >= 1.25 * bundle.pressures[0, 0] - 1e-9  # to the simulated tank's pressure
     assert volumes[0] == pytest.approx(chamber_volume(bundle.mesh.vertices, bundle.chamber_faces[0]), rel=1e-9)
     assert np.all(np.diff(volumes) > 0)
 
