@@ -220,12 +220,7 @@ class PoseDriver:
             self.observer.assume(c, self.model.params[c].supply_pressure)
         self._running = [None] * self.model.n_chambers
         self._venting = (why, float("inf"))
-        seq = self.client.vent_all()
-        # Timed from the acknowledgement: the exhaust opened before it, so the vent is not cut short.
-        now = self.clock()
-        self._running = [_Running("exhaust", None, now)] * self.model.n_chambers
-        self._venting = (why, now + self.model.full_vent_ms / 1000.0)
-        return seq
+        return self.vent_all()
 
     def link_reset(self) -> None:
         """The link was reset and the board said HELLO again. A real Uno reboots and vents when the
@@ -272,9 +267,14 @@ class PoseDriver:
         return SentCommand(index, pulses, targets, expected, seq)
 
     def vent_all(self) -> int | None:
-        """VENT every chamber (exhaust latched open); returns the frame's sequence number."""
+        """VENT every chamber (exhaust latched open); returns the frame's sequence number. While an
+        unknown state is vented away (:meth:`vent_unknown`), pose targets stay refused until
+        this VENT has run ``full_vent_ms``."""
         now = self.clock()
         seq = self.client.vent_all()
         self._settle(now)
         self._running = [_Running("exhaust", None, now)] * self.model.n_chambers
+        if self._venting is not None:
+            # Timed from the acknowledgement: the exhaust opened before it, so the vent is not cut short.
+            self._venting = (self._venting[0], self.clock() + self.model.full_vent_ms / 1000.0)
         return seq

@@ -171,6 +171,33 @@ def test_a_pulse_without_an_answer_counts_as_possibly_run():
     assert driver.go_to(0).pulses[0].ms == first.pulses[0].ms
 
 
+def test_a_vent_after_a_failed_one_ends_the_refusal_once_it_has_run():
+    """The VENT of an unknown state got no answer either: targets stay refused, until the next
+    acknowledged VENT (here the rest pose) has run full_vent_ms."""
+    from pneu_ros.errors import HardwareError, RefusedError
+
+    driver, _model, clock, transport = make_driver([[20e3, 0.0], [30e3, 0.0]])
+    first = driver.go_to(0)
+    step(clock, transport, 0.5)
+    request = transport.request
+
+    def link_down(msg_type, body=b"", timeout=None):
+        raise HardwareError("no answer")
+
+    transport.request = link_down
+    with pytest.raises(HardwareError):
+        driver.go_to(1)
+    transport.request = request
+    with pytest.raises(RefusedError, match="until a VENT is acknowledged"):
+        driver.go_to(1)
+    driver.go_to(REST_INDEX)
+    with pytest.raises(RefusedError, match=r"1\.50 s left"):
+        driver.go_to(1)
+    step(clock, transport, LIMITS.full_vent_ms / 1000.0 + 0.01)
+    assert driver.estimate()[0] == 0.0
+    assert driver.go_to(0).pulses[0].ms == first.pulses[0].ms
+
+
 def test_a_pulse_interrupted_by_a_link_reset_is_not_sent_again():
     from pneu_ros.actuate.transport import LinkReset
     from pneu_ros.errors import HardwareError
