@@ -41,10 +41,11 @@ def settle_time(url: str, open_settle_s: float) -> float:
 
 
 def open_transport(url: str, baudrate: int = 115200, timeout_s: float = 0.25, retries: int = 3,
-                   serial: SerialParams | None = None) -> Transport:
+                   serial: SerialParams | None = None, settle_s: float | None = None) -> Transport:
     """A transport for ``url``: ``emulator://`` is the in-process device emulator; anything
     else is a pyserial URL (``/dev/ttyACM0``, a simulator pty, ``socket://host:port``), opened
-    with ``serial``'s reconnect backoff and settle time (see :func:`settle_time`)."""
+    with ``serial``'s reconnect backoff and settle time (see :func:`settle_time`; ``settle_s``
+    overrides it)."""
     if not url:
         raise InputError("port: empty; give a pyserial URL such as /dev/ttyACM0, or emulator://")
     if url == EMULATOR_URL:
@@ -52,7 +53,8 @@ def open_transport(url: str, baudrate: int = 115200, timeout_s: float = 0.25, re
     s = serial or SerialParams()
     return SerialTransport(url, baudrate=baudrate, timeout=timeout_s, retries=retries,
                            reconnect_attempts=s.reconnect_attempts, backoff_s=s.backoff_s,
-                           backoff_max_s=s.backoff_max_s, open_settle_s=settle_time(url, s.open_settle_s))
+                           backoff_max_s=s.backoff_max_s,
+                           open_settle_s=settle_time(url, s.open_settle_s) if settle_s is None else settle_s)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -133,4 +133,3 @@ def simulated_supply_pressure(bundle: object) -> float:
 
     designed = float(load_design_bundle(bundle).pressures.max(initial=0.0))  # type: ignore[arg-type]
     return max(load_calibration().supply_pressure, DESIGN_PRESSURE_MARGIN * designed)
-

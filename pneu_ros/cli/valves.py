@@ -30,18 +30,13 @@ def run(args: argparse.Namespace) -> int:
     import time
 
     from ..actuate.client import ValveArrayClient
-    from ..actuate.driver import settle_time
+    from ..actuate.driver import open_transport
     from ..actuate.hardware import load_hardware_config
     from ..actuate.protocol import ChamberState, FaultFlag
-    from ..actuate.transport import SerialTransport
 
     cfg = load_hardware_config(args.config)
     s = cfg.serial
-    settle = settle_time(args.port, s.open_settle_s) if args.settle is None else args.settle
-    transport = SerialTransport(args.port, baudrate=s.baudrate, timeout=s.timeout_s, retries=s.retries,
-                                reconnect_attempts=s.reconnect_attempts, backoff_s=s.backoff_s,
-                                backoff_max_s=s.backoff_max_s,
-                                open_settle_s=settle)
+    transport = open_transport(args.port, s.baudrate, s.timeout_s, s.retries, s, settle_s=args.settle)
     client = ValveArrayClient(transport, limits=cfg.limits)
     try:
         info = client.connect()
@@ -91,4 +86,3 @@ def _wait_for_vent(client, chamber: int, full_vent_ms: int) -> None:  # type: ig
     if c.budget_used_ms and c.exhaust_open and c.remaining_ms is None:
         print(f"c{chamber} is venting: waiting until it has vented {full_vent_ms} ms", file=sys.stderr)
         client.wait_vented(3.0 * full_vent_ms / 1000.0 + 2.0, chambers=[chamber])
-

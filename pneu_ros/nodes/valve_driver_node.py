@@ -259,8 +259,7 @@ class ValveDriverNode(LifecycleNode):
                 self.get_logger().info(f"new design {msg.bundle_path!r}: dropping the V(p) curves of "
                                        f"{self._bundle_path!r}")
                 self._curves = self._curve_names = None
-                # Pose targets wait for the new curves; the valves' history carries over to that driver.
-                self._superseded, self._driver = self._driver or self._superseded, None
+                self._set_driver_aside()  # pose targets wait for the new curves
             self._bundle_path = msg.bundle_path
             self._table = table
             self._rebuild_driver()
@@ -303,12 +302,16 @@ class ValveDriverNode(LifecycleNode):
         finally:
             self._curves_pending = False
 
+    def _set_driver_aside(self) -> None:
+        """No driver until the next rebuild, which takes over the valves' history from this one."""
+        self._superseded, self._driver = self._driver or self._superseded, None
+
     def _rebuild_driver(self) -> None:
         if self._client is None or self._table is None or self._curves is None or self._limits is None:
             return
         names = list(self._table.chamber_names)
         if self._curve_names is not None and any(self._curve_names) and self._curve_names != names:
-            self._superseded, self._driver = self._driver or self._superseded, None
+            self._set_driver_aside()
             self.get_logger().error(f"driver: V(p) curves are for chambers {self._curve_names}, the design has "
                                     f"{names}; pose targets are ignored until they match")
             return
