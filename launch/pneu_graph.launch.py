@@ -43,8 +43,11 @@ def generate_launch_description() -> LaunchDescription:
         # The valve driver is a lifecycle node: configure (open the port, HELLO), then activate.
         EmitEvent(event=ChangeState(lifecycle_node_matcher=launch.events.matches_action(driver),
                                     transition_id=Transition.TRANSITION_CONFIGURE)),
+        # Activate once, when configuring ends. Naming the start state matters: ~/estop and an
+        # external deactivate also end in inactive (deactivating -> inactive), and a handler
+        # on the goal state alone would re-activate the driver after an e-stop.
         RegisterEventHandler(OnStateTransition(
-            target_lifecycle_node=driver, goal_state="inactive",
+            target_lifecycle_node=driver, start_state="configuring", goal_state="inactive",
             entities=[EmitEvent(event=ChangeState(lifecycle_node_matcher=launch.events.matches_action(driver),
                                                   transition_id=Transition.TRANSITION_ACTIVATE))])),
     ])
