@@ -3,9 +3,14 @@
 # Lengths in m, pressures in Pa (gauge), moduli in Pa. Override with `pneu design --set section.key=value`.
 
 fem:
+  # Tet element. Not the paper's: "nodal_pressure" (default) is the average-nodal-pressure tet
+  # (Bonet & Burton 1998), free of the volumetric locking that makes the paper's "linear" tets
+  # far too stiff at the palette's nu = 0.49 (docs/fem.md has the measurements).
+  element: nodal_pressure
   # Neo-Hookean tets (paper eq. 1): "paper" uses lambda = E/(3(1-2 nu)); "standard" the usual Lame lambda.
   lame: paper
-  poisson_ratio: 0.45
+  # nu where a caller gives none (pneu simulate): the soft palette materials' value.
+  poisson_ratio: 0.49
   # Newton on E_elas - sum p_i V_i: relative force residual tolerance and iteration budget.
   newton_tolerance: 1.0e-8
   max_newton_iterations: 50
@@ -109,7 +114,10 @@ optimize:
   # Always-rigid tets use youngs_modulus_stiff, all other non-frame tets youngs_modulus_soft.
   youngs_modulus_soft: 1.01e+6
   youngs_modulus_stiff: 2.5e+9
-  poisson_ratio: 0.45
+  # Poisson ratios of the same two materials (config/materials.yaml); a frame group's nu follows
+  # its E between them. Not the paper, which uses one nu for all (set both to it for that).
+  poisson_ratio_soft: 0.49
+  poisson_ratio_stiff: 0.40
   # E(beta): "linear" (1-beta) E_soft + beta E_stiff as in the paper, or "log-linear" E_soft^(1-beta) E_stiff^beta.
   interpolation: linear
   # Weight of the squared elastic energy term (paper: 0.001). The objective is dimensionless:

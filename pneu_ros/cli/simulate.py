@@ -203,7 +203,7 @@ def run(args: argparse.Namespace) -> int:
         if fixed.all():
             raise InputError(f"--fix {args.fix!r}: selects every vertex; nothing left to move")
 
-    model = ElasticModel(mesh, args.youngs_modulus, nu, lame=params.lame)
+    model = ElasticModel(mesh, args.youngs_modulus, nu, lame=params.lame, element=params.element)
     result = solve_equilibrium(model, chambers, pressures, fixed=fixed, params=params)
     rest = mesh.vertices
     report = {
@@ -212,6 +212,7 @@ def run(args: argparse.Namespace) -> int:
         "residual": float(result.residual),
         "n_vertices": mesh.n_vertices,
         "n_tets": mesh.n_tets,
+        "element": params.element,
         "chamber_volume_rest": [_volume(rest, f) for f in chambers],
         "chamber_volume": [float(v) for v in result.chamber_volumes],
         "outer_volume_rest": _volume(rest, outer_faces),

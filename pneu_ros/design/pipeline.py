@@ -240,7 +240,7 @@ def run_design_pipeline(rest_vertices: NDArray[np.float64], faces: NDArray[np.in
             timings["optimize"] = result.seconds
             content = write_design_bundle(staging, problem, result, optimize_params, fem_params.lame,
                                           tet_kind=design.tet_kind, timings=timings,
-                                          extra={"mode": mode, "stage_hashes": hashes})
+                                          extra={"mode": mode, "stage_hashes": hashes}, element=fem_params.element)
             record["stages"]["optimize"] = {"hash": hashes["optimize"], "seconds": time.perf_counter() - start}
             say(f"optimize: {result.iterations} iterations, Hausdorff "
                 f"{', '.join(f'{h:.2e}' for h in result.hausdorff)} in {result.seconds:.1f} s")

@@ -93,7 +93,7 @@ def load_fabrication_input(directory: str | os.PathLike[str], need_targets: bool
         pressures=tuple(np.asarray(p, dtype=np.float64) for p in bundle.pressures) if targets else (),
         targets=targets, target_names=tuple(bundle.target_names) if targets else (),
         chamber_names=tuple(bundle.chamber_names), fixed=bundle.fixed if bundle.fixed.any() else None,
-        lame=bundle.lame, continuous_hausdorff=tuple(float(h) for h in hausdorff) if hausdorff else None,
+        lame=bundle.lame, element=bundle.element, continuous_hausdorff=tuple(float(h) for h in hausdorff) if hausdorff else None,
         name=d.resolve().name)
     return design, bundle
 
@@ -117,8 +117,9 @@ def bundle_simulator(bundle: Any, design: FabricationInput) -> Simulator:
     """Simulate a modulus field on the bundle's set-up at each target's pressures (outer vertices, m)."""
     from ..optimize.bundle import simulate_bundle
 
-    def simulate(youngs_modulus: NDArray[np.float64]) -> list[NDArray[np.float64]]:
-        variant = dataclasses.replace(bundle, youngs_modulus=np.asarray(youngs_modulus, dtype=np.float64))
+    def simulate(youngs_modulus: NDArray[np.float64], poisson_ratio: NDArray[np.float64]) -> list[NDArray[np.float64]]:
+        variant = dataclasses.replace(bundle, youngs_modulus=np.asarray(youngs_modulus, dtype=np.float64),
+                                      poisson_ratio=np.asarray(poisson_ratio, dtype=np.float64))
         out = []
         for name, pressures in zip(design.target_names, design.pressures):
             outer, _, converged = simulate_bundle(variant, pressures)

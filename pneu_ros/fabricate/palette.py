@@ -70,6 +70,11 @@ class Palette:
         return np.array([m.youngs_modulus for m in self.materials], dtype=np.float64)
 
     @property
+    def poisson_ratios(self) -> NDArray[np.float64]:
+        """``(k,) float64`` ν of each entry."""
+        return np.array([m.poisson_ratio for m in self.materials], dtype=np.float64)
+
+    @property
     def soft_index(self) -> int:
         return next(k for k, m in enumerate(self.materials) if m.role == "soft_base")
 

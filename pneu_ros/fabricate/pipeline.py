@@ -32,7 +32,7 @@ from .parts import PartSurface, make_parts_manifold
 from .split import CutPlane, split_surface, suggest_cut_planes
 
 # Simulates a design: Young's modulus per tet (m,) Pa -> deformed tet-mesh vertices (n, 3) m per target.
-Simulator = Callable[[NDArray[np.float64]], Sequence[NDArray[np.float64]]]
+Simulator = Callable[[NDArray[np.float64], NDArray[np.float64]], Sequence[NDArray[np.float64]]]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,12 +105,13 @@ class FabricationInput:
         tet_group: ``(m,)`` frame group or -1.
         chamber_faces: per chamber, ``(f, 3)`` wall triangles (mesh vertex indices).
         outer_faces: ``(f, 3)`` outer surface triangles.
-        poisson_ratio: ν used by the design's simulation.
+        poisson_ratio: ``(m,)`` ν per tet used by the design's simulation (or one value).
         pressures: per target, ``(c,)`` Pa gauge chamber pressures.
         targets: per target, ``(n_outer, 3)`` m outer-vertex positions.
         target_names, chamber_names: labels (defaults ``target 0``..., ``chamber 0``...).
         fixed: ``(n,) bool`` vertices held in place by the design's simulation, or None.
         lame: the FEM core's Lamé convention (``paper`` or ``standard``).
+        element: the FEM core's tet element (``nodal_pressure`` or ``linear``).
         continuous_hausdorff: the optimizer's Hausdorff per target (relative), if known.
         name: what the object is called in the report.
     """
@@ -121,13 +122,14 @@ class FabricationInput:
     tet_group: NDArray[np.int64]
     chamber_faces: tuple[NDArray[np.int64], ...]
     outer_faces: NDArray[np.int64]
-    poisson_ratio: float = 0.45
+    poisson_ratio: float | NDArray[np.float64] = 0.49
     pressures: tuple[NDArray[np.float64], ...] = ()
     targets: tuple[NDArray[np.float64], ...] = ()
     target_names: tuple[str, ...] = ()
     chamber_names: tuple[str, ...] = ()
     fixed: NDArray[np.bool_] | None = None
     lame: str = "paper"
+    element: str = "nodal_pressure"
     continuous_hausdorff: tuple[float, ...] | None = None
     name: str = "design"
 
@@ -249,10 +251,10 @@ def fem_simulator(design: FabricationInput, fem_params: Any = None) -> Simulator
     from ..fem.equilibrium import solve_equilibrium
     from ..fem.params import FemParams
 
-    params = fem_params if fem_params is not None else FemParams(lame=design.lame)
+    params = fem_params if fem_params is not None else FemParams(lame=design.lame, element=design.element)
 
-    def simulate(youngs_modulus: NDArray[np.float64]) -> list[NDArray[np.float64]]:
-        model = ElasticModel(design.mesh, youngs_modulus, design.poisson_ratio, lame=params.lame)
+    def simulate(youngs_modulus: NDArray[np.float64], poisson_ratio: NDArray[np.float64]) -> list[NDArray[np.float64]]:
+        model = ElasticModel(design.mesh, youngs_modulus, poisson_ratio, lame=params.lame, element=params.element)
         out = []
         for j, pressures in enumerate(design.pressures):
             result = solve_equilibrium(model, list(design.chamber_faces), np.asarray(pressures, dtype=np.float64),
@@ -371,6 +373,10 @@ def fabricate(design: FabricationInput, params: FabricateParams = FabricateParam
     design_modulus = np.asarray(design.youngs_modulus, dtype=np.float64).reshape(-1)
     keeps_base = (kind != 2) & (label == quantization.material)
     quantized_modulus = np.where(keeps_base, design_modulus, printed_modulus)
+    # Each printed material brings its own ν from the palette.
+    printed_poisson = palette.poisson_ratios[label]
+    design_poisson = np.broadcast_to(np.asarray(design.poisson_ratio, dtype=np.float64), (mesh.n_tets,))
+    quantized_poisson = np.where(keeps_base, design_poisson, printed_poisson)
     # Channels are left out of the simulations (the paper: a 2 mm channel has little effect).
     printed_sim_modulus = printed_modulus
     timings["print_surfaces"] = time.perf_counter() - start
@@ -438,15 +444,16 @@ def fabricate(design: FabricationInput, params: FabricateParams = FabricateParam
         start = time.perf_counter()
         say("simulate")
         simulate = simulator if simulator is not None else fem_simulator(design)
-        simulated_continuous = tuple(simulate(np.asarray(design.youngs_modulus, dtype=np.float64)))
-        simulated_quantized = tuple(simulate(quantized_modulus))
+        simulated_continuous = tuple(simulate(np.asarray(design.youngs_modulus, dtype=np.float64), design_poisson))
+        simulated_quantized = tuple(simulate(quantized_modulus, quantized_poisson))
         hausdorff_continuous = _hausdorff(design, simulated_continuous, params)
         hausdorff_quantized = _hausdorff(design, simulated_quantized, params)
         if params.simulate_printed:
-            if np.allclose(printed_sim_modulus, quantized_modulus, rtol=1e-12, atol=0.0):
+            if (np.allclose(printed_sim_modulus, quantized_modulus, rtol=1e-12, atol=0.0)
+                    and np.allclose(printed_poisson, quantized_poisson, rtol=1e-12, atol=0.0)):
                 simulated_printed, hausdorff_printed = simulated_quantized, hausdorff_quantized
             else:
-                simulated_printed = tuple(simulate(printed_sim_modulus))
+                simulated_printed = tuple(simulate(printed_sim_modulus, printed_poisson))
                 hausdorff_printed = _hausdorff(design, simulated_printed, params)
         values = list(hausdorff_quantized) + list(hausdorff_printed or ())
         checks["quantized_hausdorff_finite"] = {"pass": all(np.isfinite(h) for h in values),

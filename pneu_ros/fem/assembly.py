@@ -37,18 +37,27 @@ class SparsePattern:
     Attributes:
         indptr, indices: the CSR structure (int32 when it fits), column-sorted rows.
         nnz: number of stored entries.
-        pairs: per element set, the local pairs ``(a, b)`` (see :func:`local_pairs`).
+        pairs: per element set, the local pairs ``(a, b)`` (see :func:`local_pairs`), or the
+            explicit pairs given for it.
         scatter: per element set, ``(n_pairs*3*3*k,) int64`` data positions of element-local
             blocks ``(k, n_pairs, 3, 3)`` (element, pair, axis i, axis k) read with the element
             axis moved last, in C order.
     """
 
-    def __init__(self, n_vertices: int, element_sets: Sequence[NDArray[np.int64]], upper: bool = False) -> None:
+    def __init__(self, n_vertices: int, element_sets: Sequence[NDArray[np.int64]], upper: bool = False,
+                 pairs: Sequence[tuple[NDArray[np.int64], NDArray[np.int64]] | None] | None = None) -> None:
         n = int(n_vertices)
         self.n_vertices = n
         self.upper = upper
         sets = [np.asarray(e, dtype=np.int64) for e in element_sets]
-        self.pairs = [local_pairs(e.shape[1], upper) for e in sets]
+        # Explicit local pairs replace an element set's default ones; a set of node pairs
+        # (k, 2) with pairs ([0], [1]) stores one block per row, as the nodal-pressure
+        # element's two-ring coupling needs (see pneu_ros.fem.elastic).
+        chosen = list(pairs) if pairs is not None else [None] * len(sets)
+        if len(chosen) != len(sets):
+            raise ValueError(f"SparsePattern: {len(chosen)} pair overrides for {len(sets)} element sets")
+        self.pairs = [local_pairs(e.shape[1], upper) if c is None else (np.asarray(c[0]), np.asarray(c[1]))
+                      for e, c in zip(sets, chosen)]
         node_a = [e[:, a] for e, (a, _) in zip(sets, self.pairs)]  # (k, n_pairs)
         node_b = [e[:, b] for e, (_, b) in zip(sets, self.pairs)]
         if upper:

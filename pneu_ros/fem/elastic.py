@@ -1,34 +1,57 @@
-r"""Neo-Hookean elasticity on linear tetrahedra (paper Sec. 4.1, eq. 1), vectorized over tets.
+r"""Neo-Hookean elasticity on tetrahedra (paper Sec. 4.1, eq. 1), vectorized over tets.
 
 Energy density, with :math:`C = F^T F` and :math:`J = \det F` (so :math:`\log\det C = 2\log J`):
 
 .. math::
     \Psi = \frac{\mu}{2}\left(\operatorname{tr} C - \log\det C - 3\right) + \frac{\lambda}{8}\log^2\det C
-         = \frac{\mu}{2}(\operatorname{tr} C - 3) - \mu \log J + \frac{\lambda}{2}\log^2 J,
+         = \frac{\mu}{2}(\operatorname{tr} C - 3) - \mu \log J + \frac{\lambda}{2}\log^2 J.
 
-:math:`E_\text{elas} = \sum_t \Psi_t \operatorname{vol}(t)`. Lamé parameters: :math:`\mu = E/(2(1+\nu))`
-and, by default, the paper's :math:`\lambda = E/(3(1-2\nu))` (``lame="paper"``); ``lame="standard"``
-gives :math:`\lambda = E\nu/((1+\nu)(1-2\nu))`.
+Lamé parameters: :math:`\mu = E/(2(1+\nu))` and, by default, the paper's
+:math:`\lambda = E/(3(1-2\nu))` (``lame="paper"``); ``lame="standard"`` gives
+:math:`\lambda = E\nu/((1+\nu)(1-2\nu))`.
 
-First Piola stress, with :math:`H = F^{-T}`: :math:`P = \mu (F - H) + \lambda \log J\, H`.
-Its derivative: :math:`dP = \mu\, dF + (\mu - \lambda\log J)\, H\, dF^T H + \lambda\, (H : dF)\, H`.
+Two elements share every kernel (``element=``):
 
-Element quantities use shape-function gradients :math:`g_a` (rows of :math:`D_m^{-1}`,
-:math:`g_0 = -\sum g_a`) so that :math:`F = \sum_a x_a g_a^T`. With :math:`q_a = H g_a`,
-the 12x12 element Hessian is
+* ``"linear"`` (the paper's): :math:`E = \sum_t \Psi_t\,\operatorname{vol}(t)` with one F per tet.
+  At ν near 0.5 it locks: one volume constraint per tet is more constraints than a tet mesh
+  has dofs (about 5.5 tets per vertex against 3 dofs), so it predicts too little inflation.
+* ``"nodal_pressure"`` (default): the average-nodal-pressure tet of Bonet & Burton (1998) in
+  the energy form of a lumped P1 pressure field. The deviatoric part
+  :math:`\frac\mu2(\operatorname{tr}C-3)-\mu\log J` stays per tet; the volumetric part
+  :math:`\frac\lambda2\log^2 J` is replaced by one term per vertex a,
+
+  .. math::
+      U = \sum_a \frac{s_a^2}{2 c_a},\qquad s_a = \sum_{t \ni a} w_t \log J_t,\qquad
+      c_a = \sum_{t \ni a} \frac{w_t}{\lambda_t},\qquad w_t = \operatorname{vol}(t)/4,
+
+  which is what eliminating a continuous, linear pressure field with a lumped mass matrix
+  leaves (:math:`p_a = s_a/c_a` is the nodal pressure; across a material interface the
+  compliances :math:`1/\lambda` add, so a stiff tet does not stiffen its soft neighbours'
+  volume). One volume constraint per vertex leaves the mesh free of locking. With every tet
+  its own patch the same formulas give the linear element back.
+
+First Piola stress, with :math:`H = F^{-T}`: :math:`P = \mu (F - H) + \pi\, H`, where
+:math:`\pi = \lambda\log J` (linear) or :math:`\pi = \bar p_t`, the mean nodal pressure of the
+tet's corners (nodal pressure). Element quantities use shape-function gradients :math:`g_a`
+(rows of :math:`D_m^{-1}`, :math:`g_0 = -\sum g_a`) so that :math:`F = \sum_a x_a g_a^T`. With
+:math:`q_a = H g_a = \partial\log J/\partial x_a`, the 12x12 element Hessian is
 
 .. math::
-    K_{ai,bk} = \operatorname{vol}\,[\mu\,(g_a\cdot g_b)\,\delta_{ik} + (\mu - \lambda\log J)\, q_{bi} q_{ak}
+    K_{ai,bk} = \operatorname{vol}\,[\mu\,(g_a\cdot g_b)\,\delta_{ik} + (\mu - \pi)\, q_{bi} q_{ak}
                + \lambda\, q_{ai} q_{bk}],
 
-which needs no 9x9 tensor at all. Both μ and λ are proportional to E at fixed ν, so the
-energy, gradient and Hessian are linear in each tet's E: derivatives with respect to E are
-the same kernels evaluated with E = 1 (exact, not finite differences).
+where the nodal-pressure element drops the last term and adds
+:math:`\sum_a c_a^{-1} \nabla s_a \nabla s_a^T` instead: it couples every two vertices of a
+vertex's star, so its Hessian pattern is the two-ring of the mesh. Derivatives with respect
+to each tet's E and ν (for the optimizer's implicit Jacobian) go through μ and λ, in which
+the energy is linear (μ) or a closed form (λ): exact, not finite differences.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
+from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
@@ -44,6 +67,9 @@ _ALL_PAIRS = (np.repeat(np.arange(4), 4), np.tile(np.arange(4), 4))
 # Tets per chunk of the Hessian kernel: its temporaries (pairs x 9 x chunk doubles) stay in cache.
 HESSIAN_CHUNK = 2048
 LAME_OPTIONS = ("paper", "standard")
+ELEMENTS = ("nodal_pressure", "linear")
+# Share α of λ the nodal-pressure element keeps per tet (see the module docstring).
+NODAL_STABILIZATION = 0.02
 
 
 def lame_parameters(youngs_modulus: ArrayLike, poisson_ratio: ArrayLike, lame: str = "paper"
@@ -59,6 +85,20 @@ def lame_parameters(youngs_modulus: ArrayLike, poisson_ratio: ArrayLike, lame: s
     else:
         raise InputError(f"lame: {lame!r} is not one of {', '.join(LAME_OPTIONS)}")
     return mu, lam
+
+
+def lame_poisson_derivatives(poisson_ratio: ArrayLike, lame: str = "paper"
+                             ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(dμ/dν, dλ/dν)`` per unit E (Pa per Pa) at ν, for :func:`lame_parameters`."""
+    nu = np.asarray(poisson_ratio, dtype=np.float64)
+    d_mu = -0.5 / (1.0 + nu) ** 2
+    if lame == "paper":
+        d_lam = 2.0 / (3.0 * (1.0 - 2.0 * nu) ** 2)
+    elif lame == "standard":
+        d_lam = (1.0 + 2.0 * nu**2) / ((1.0 + nu) * (1.0 - 2.0 * nu)) ** 2
+    else:
+        raise InputError(f"lame: {lame!r} is not one of {', '.join(LAME_OPTIONS)}")
+    return d_mu, d_lam
 
 
 def _det3(f: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -82,23 +122,98 @@ def _cofactor(f: NDArray[np.float64]) -> NDArray[np.float64]:
     return c
 
 
+
+
+class NodalCoupling:
+    """Index structures of the nodal-pressure element for one tet mesh, built once and shared.
+
+    Attributes:
+        weights: ``(m,)`` m^3, w_t = vol(t)/4, each tet's share of each corner's patch.
+        ring_a, ring_b: ``(R,) int64`` the vertex pairs (a, b) that share a tet, sorted by a
+            then b (a's one-ring, a itself included).
+        ring_of_pair: ``(m, 16) int64`` ring entry of each tet's corner pair (a, b), C order.
+        ring_ptr: ``(n+1,)`` start of each vertex's ring entries.
+    """
+
+    def __init__(self, tets: NDArray[np.int64], n_vertices: int, rest_volumes: NDArray[np.float64]) -> None:
+        n = int(n_vertices)
+        self.n_vertices = n
+        self.tets = tets
+        self.weights = rest_volumes / 4.0
+        keys = tets[:, _ALL_PAIRS[0]] * n + tets[:, _ALL_PAIRS[1]]
+        ring_keys, inverse = np.unique(keys, return_inverse=True)
+        self.ring_of_pair = inverse.reshape(len(tets), 16)
+        self.ring_a = ring_keys // n
+        self.ring_b = ring_keys % n
+        self.ring_ptr = np.concatenate([[0], np.cumsum(np.bincount(self.ring_a, minlength=n))])
+        self._stars: dict[bool, tuple[NDArray[np.int64], ...]] = {}
+
+    def star_pairs(self, upper: bool) -> tuple[NDArray[np.int64], ...]:
+        """``(node_pairs (P, 2), first (T,), second (T,), patch (T,), pair (T,))``.
+
+        Every two ring entries (a, b), (a, c) of one vertex a give a star entry: its Hessian
+        block (b, c) gets ``u_ab u_ac^T / c_a``. ``node_pairs`` are the distinct (b, c), with
+        b <= c when ``upper``; ``pair`` maps each star entry to its row of ``node_pairs``.
+        """
+        if upper not in self._stars:
+            n = self.n_vertices
+            length = np.diff(self.ring_ptr)
+            count = length**2
+            patch = np.repeat(np.arange(n), count)
+            local = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+            row_length = length[patch]
+            i, j = local // row_length, local % row_length
+            if upper:
+                keep = i <= j  # ring entries are sorted by b, so this is b <= c
+                patch, i, j = patch[keep], i[keep], j[keep]
+            first = self.ring_ptr[patch] + i
+            second = self.ring_ptr[patch] + j
+            keys = self.ring_b[first] * n + self.ring_b[second]
+            pair_keys, pair = np.unique(keys, return_inverse=True)
+            node_pairs = np.stack([pair_keys // n, pair_keys % n], axis=1)
+            self._stars[upper] = (node_pairs, first, second, patch, pair.ravel())
+        return self._stars[upper]
+
+
+@dataclasses.dataclass
+class _Evaluation:
+    """One pass of the kernel at some positions (internal)."""
+
+    f: NDArray[np.float64]
+    log_j: NDArray[np.float64]
+    bad: NDArray[np.bool_]
+    energy: NDArray[np.float64]
+    h: NDArray[np.float64] | None = None
+    volumetric: NDArray[np.float64] | None = None  # π per tet, Pa
+    nodal_pressure: NDArray[np.float64] | None = None  # p_a, Pa (nodal element)
+    compliance: NDArray[np.float64] | None = None  # c_a, m^3/Pa (nodal element)
+
+
 class ElasticModel:
-    """Neo-Hookean tet mesh with per-tet E and ν; energy, gradient, Hessian and d/dE.
+    """Neo-Hookean tet mesh with per-tet E and ν: energy, gradient, Hessian and material derivatives.
 
     Args:
         mesh: rest shape (its vertices are the reference configuration X).
         youngs_modulus: E, Pa, scalar or ``(m,)``; must be > 0.
         poisson_ratio: ν, scalar or ``(m,)``, in (-1, 0.5).
         lame: ``"paper"`` (λ = E/(3(1-2ν)), eq. 1) or ``"standard"``.
+        element: ``"nodal_pressure"`` (locking-free, default) or ``"linear"`` (the paper's).
 
     Positions ``x`` are accepted as ``(n, 3)`` or ``(3n,)``, in m. Gradients are ``(3n,)``
     in N (J/m) with dof order ``3*vertex + axis``; Hessians are ``(3n, 3n)`` CSR in N/m.
     """
 
-    def __init__(self, mesh: TetMesh, youngs_modulus: ArrayLike, poisson_ratio: ArrayLike = 0.45,
-                 lame: str = "paper") -> None:
+    def __init__(self, mesh: TetMesh, youngs_modulus: ArrayLike, poisson_ratio: ArrayLike = 0.49,
+                 lame: str = "paper", element: str = "nodal_pressure",
+                 stabilization: float = NODAL_STABILIZATION) -> None:
+        if element not in ELEMENTS:
+            raise InputError(f"fem.element: {element!r} is not one of {', '.join(ELEMENTS)}")
         self.mesh = mesh
         self.lame = lame
+        self.element = element
+        if not 0.0 <= stabilization < 1.0:
+            raise InputError(f"fem.nodal_stabilization: must lie in [0, 1), got {stabilization}")
+        self.stabilization = stabilization if element == "nodal_pressure" else 0.0
         m = mesh.n_tets
         rest = mesh.vertices[mesh.tets]
         dm = np.stack([rest[:, 1] - rest[:, 0], rest[:, 2] - rest[:, 0], rest[:, 3] - rest[:, 0]], axis=2)
@@ -112,26 +227,39 @@ class ElasticModel:
         self._gg_soa = np.ascontiguousarray(self._gg.transpose(1, 2, 0))  # (4, 4, m)
         self._pattern: SparsePattern | None = None
         self._buffers: dict[tuple[int, ...], NDArray[np.float64]] = {}
+        self.coupling = (NodalCoupling(mesh.tets, mesh.n_vertices, self.rest_volumes)
+                         if element == "nodal_pressure" else None)
+        self._set_material(youngs_modulus, poisson_ratio)
+
+    # --- material -------------------------------------------------------------------------
+    def _set_material(self, youngs_modulus: ArrayLike, poisson_ratio: ArrayLike) -> None:
+        m = self.mesh.n_tets
+        e = np.broadcast_to(np.asarray(youngs_modulus, dtype=np.float64), (m,)).copy()
+        if not np.all(np.isfinite(e)) or not np.all(e > 0):
+            raise InputError(f"youngs_modulus: must be finite and > 0 Pa, got minimum {e.min()}")
         nu = np.broadcast_to(np.asarray(poisson_ratio, dtype=np.float64), (m,)).copy()
         if not np.all((nu > -1.0) & (nu < 0.5)):
             raise InputError(f"poisson_ratio: must lie in (-1, 0.5), got range [{nu.min()}, {nu.max()}]")
-        self.poisson_ratio = nu
-        self._mu_per_e, self._lambda_per_e = lame_parameters(1.0, nu, lame)
-        self._set_youngs_modulus(youngs_modulus)
-
-    # --- material -------------------------------------------------------------------------
-    def _set_youngs_modulus(self, youngs_modulus: ArrayLike) -> None:
-        e = np.broadcast_to(np.asarray(youngs_modulus, dtype=np.float64), (self.mesh.n_tets,)).copy()
-        if not np.all(np.isfinite(e)) or not np.all(e > 0):
-            raise InputError(f"youngs_modulus: must be finite and > 0 Pa, got minimum {e.min()}")
+        mu_per_e, lambda_per_e = lame_parameters(1.0, nu, self.lame)
+        if self.coupling is not None and not np.all(lambda_per_e > 0):
+            raise InputError("poisson_ratio: the nodal-pressure element needs lambda > 0 "
+                             f"(lame {self.lame!r} gives lambda <= 0 at nu = {nu.min():g})")
         self.youngs_modulus = e
-        self.mu = e * self._mu_per_e
-        self.lam = e * self._lambda_per_e
+        self.poisson_ratio = nu
+        self.mu = e * mu_per_e
+        self.lam = e * lambda_per_e
+        # The nodal-pressure element splits λ: (1 - α) per vertex, α per tet (see the module doc).
+        self._lam_nodal = (1.0 - self.stabilization) * self.lam
+        self._lam_element = self.stabilization * self.lam if self.coupling is not None else self.lam
 
     def with_youngs_modulus(self, youngs_modulus: ArrayLike) -> "ElasticModel":
         """A copy with new E (Pa, scalar or (m,)) sharing the geometry and sparse pattern."""
+        return self.with_material(youngs_modulus, self.poisson_ratio)
+
+    def with_material(self, youngs_modulus: ArrayLike, poisson_ratio: ArrayLike) -> "ElasticModel":
+        """A copy with new E (Pa) and ν (each scalar or (m,)) sharing the geometry and pattern."""
         other = copy.copy(self)
-        other._set_youngs_modulus(youngs_modulus)
+        other._set_material(youngs_modulus, poisson_ratio)
         return other
 
     @property
@@ -142,11 +270,23 @@ class ElasticModel:
     def n_dofs(self) -> int:
         return 3 * self.mesh.n_vertices
 
+    def coupling_sets(self, upper: bool) -> tuple[list[NDArray[np.int64]], list[tuple[NDArray[np.int64], NDArray[np.int64]] | None]]:
+        """Element sets and explicit local pairs of the Hessian's pattern (see :class:`SparsePattern`).
+
+        The tets, and for the nodal-pressure element the vertex pairs of every star (one
+        block each; b <= c when ``upper``). :meth:`hessian_blocks` fills them in this order.
+        """
+        if self.coupling is None:
+            return [self.mesh.tets], [None]
+        node_pairs = self.coupling.star_pairs(upper)[0]
+        return [self.mesh.tets, node_pairs], [None, (np.array([0]), np.array([1]))]
+
     @property
     def pattern(self) -> SparsePattern:
-        """The Hessian's sparse pattern, built on first use and shared by copies."""
+        """The full Hessian's sparse pattern, built on first use and shared by copies."""
         if self._pattern is None:
-            self._pattern = SparsePattern(self.mesh.n_vertices, [self.mesh.tets])
+            sets, pairs = self.coupling_sets(upper=False)
+            self._pattern = SparsePattern(self.mesh.n_vertices, sets, pairs=pairs)
         return self._pattern
 
     # --- kinematics -----------------------------------------------------------------------
@@ -165,38 +305,81 @@ class ElasticModel:
         """``det F (m,)``; ≤ 0 means an inverted tet."""
         return _det3(self.deformation_gradients(x))
 
-    # --- kernels (per unit E when unit=True) ------------------------------------------------
-    def _kernel(self, x: ArrayLike, unit: bool, want_gradient: bool, want_hessian: bool,
-                projection: Projection = "none", pairs: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None,
-                reuse_buffer: bool = False):
-        mu = self._mu_per_e if unit else self.mu
-        lam = self._lambda_per_e if unit else self.lam
+    # --- kernels ----------------------------------------------------------------------------
+    def _evaluate(self, x: ArrayLike, want_derivatives: bool) -> _Evaluation:
         f = self.deformation_gradients(x)
         j = _det3(f)
         bad = ~(j > 0)
         vol = self.rest_volumes
-        j_safe = np.where(bad, 1.0, j)
-        log_j = np.log(j_safe)
-        energy = vol * (0.5 * mu * (np.einsum("tij,tij->t", f, f) - 3.0) - mu * log_j + 0.5 * lam * log_j**2)
-        energy[bad] = np.inf
-        if not (want_gradient or want_hessian):
-            return energy, None, None, bad
-        h = _cofactor(f) / j_safe[:, None, None]  # F^{-T}
-        stress = mu[:, None, None] * (f - h) + (lam * log_j)[:, None, None] * h
-        g = self.shape_gradients
-        local_gradient = vol[:, None, None] * np.matmul(g, stress.transpose(0, 2, 1))  # (m, 4, 3): P g_a
-        local_hessian = None
-        if want_hessian:
-            if projection == "project":
-                local_hessian = self._projected_hessian(f, h, mu, lam, log_j)
-                if pairs is not None:
-                    local_hessian = local_hessian[:, pairs[0], pairs[1]]
-            else:
-                local_hessian = self._exact_hessian(h, vol * mu, vol * lam, vol * (mu - lam * log_j),
-                                                    pairs if pairs is not None else _ALL_PAIRS, reuse_buffer)
-                if pairs is None:
-                    local_hessian = local_hessian.reshape(len(h), 4, 4, 3, 3)
-        return energy, local_gradient, local_hessian, bad
+        log_j = np.log(np.where(bad, 1.0, j))
+        deviatoric = vol * (0.5 * self.mu * (np.einsum("tij,tij->t", f, f) - 3.0) - self.mu * log_j)
+        result = _Evaluation(f=f, log_j=log_j, bad=bad, energy=deviatoric)
+        if self.coupling is None:
+            result.energy = deviatoric + vol * 0.5 * self.lam * log_j**2
+            result.volumetric = self.lam * log_j
+        else:
+            tets = self.mesh.tets
+            n = self.mesh.n_vertices
+            w = self.coupling.weights
+            s = np.bincount(tets.ravel(), weights=np.repeat(w * log_j, 4), minlength=n)
+            c = np.bincount(tets.ravel(), weights=np.repeat(w / self._lam_nodal, 4), minlength=n)
+            c_safe = np.where(c > 0, c, 1.0)
+            p = s / c_safe
+            # Each vertex's s²/2c is shared among its tets by their compliance w/λ.
+            share = (0.5 * p * p)[tets].sum(axis=1) * (w / self._lam_nodal)
+            result.energy = deviatoric + share + vol * 0.5 * self._lam_element * log_j**2
+            result.volumetric = p[tets].mean(axis=1) + self._lam_element * log_j
+            result.nodal_pressure = p
+            result.compliance = c_safe
+        result.energy[bad] = np.inf
+        if want_derivatives:
+            result.h = _cofactor(f) / np.where(bad, 1.0, j)[:, None, None]  # F^{-T}
+        return result
+
+    def _local_gradient(self, ev: _Evaluation) -> NDArray[np.float64]:
+        assert ev.h is not None and ev.volumetric is not None
+        stress = self.mu[:, None, None] * (ev.f - ev.h) + ev.volumetric[:, None, None] * ev.h
+        return self.rest_volumes[:, None, None] * np.matmul(self.shape_gradients, stress.transpose(0, 2, 1))
+
+    def _log_j_gradients(self, ev: _Evaluation) -> NDArray[np.float64]:
+        """``q (m, 4, 3)``: ∂ log J_t / ∂x_a = F^{-T} g_a."""
+        assert ev.h is not None
+        return np.matmul(self.shape_gradients, ev.h.transpose(0, 2, 1))
+
+    def _element_blocks(self, ev: _Evaluation, projection: Projection,
+                        pairs: tuple[NDArray[np.int64], NDArray[np.int64]], reuse_buffer: bool) -> NDArray[np.float64]:
+        """The per-tet part of the Hessian as ``(m, n_pairs, 3, 3)`` blocks."""
+        assert ev.h is not None and ev.volumetric is not None
+        vol = self.rest_volumes
+        lam = self._lam_element
+        cross = self.mu - ev.volumetric
+        if projection == "project":
+            return self._projected_hessian(ev.f, ev.h, self.mu, lam, cross)[:, pairs[0], pairs[1]]
+        return self._exact_hessian(ev.h, vol * self.mu, vol * lam, vol * cross, pairs, reuse_buffer)
+
+    def _star_blocks(self, ev: _Evaluation, upper: bool) -> NDArray[np.float64]:
+        """The nodal-pressure coupling ``Σ_a ∇s_a ∇s_a^T / c_a`` as one block per star vertex pair."""
+        assert self.coupling is not None and ev.compliance is not None
+        node_pairs, first, second, patch, pair = self.coupling.star_pairs(upper)
+        u = self._ring_vectors(ev)
+        scale = 1.0 / ev.compliance[patch]
+        u1 = u[first] * scale[:, None]
+        u2 = u[second]
+        out = np.empty((len(node_pairs), 1, 3, 3))
+        for i in range(3):
+            for k in range(3):
+                out[:, 0, i, k] = np.bincount(pair, weights=u1[:, i] * u2[:, k], minlength=len(node_pairs))
+        return out
+
+    def _ring_vectors(self, ev: _Evaluation) -> NDArray[np.float64]:
+        """``u (R, 3)`` m^2: u_ab = ∂s_a/∂x_b = Σ_{t ∋ a, b} w_t ∂ log J_t/∂x_b, per ring entry (a, b)."""
+        assert self.coupling is not None
+        q = self._log_j_gradients(ev)
+        weighted = self.coupling.weights[:, None, None] * q[:, _ALL_PAIRS[1]]  # (m, 16, 3)
+        ring = self.coupling.ring_of_pair.ravel()
+        n_ring = len(self.coupling.ring_a)
+        return np.stack([np.bincount(ring, weights=weighted[:, :, i].ravel(), minlength=n_ring)
+                         for i in range(3)], axis=1)
 
     def _exact_hessian(self, h: NDArray[np.float64], vol_mu: NDArray[np.float64], vol_lambda: NDArray[np.float64],
                        vol_c: NDArray[np.float64], pairs: tuple[NDArray[np.int64], NDArray[np.int64]],
@@ -223,26 +406,28 @@ class ElasticModel:
         else:
             out = np.empty(shape)
         scratch = np.empty((n_pairs, 3, 3, min(HESSIAN_CHUNK, m)))
+        with_lambda = bool(np.any(vol_lambda))
         for start in range(0, m, HESSIAN_CHUNK):
             chunk = slice(start, min(start + HESSIAN_CHUNK, m))
             width = chunk.stop - chunk.start
             block = out[..., chunk]
             temporary = scratch[..., :width]
             q_chunk = q[:, :, chunk]
-            np.multiply(q_lambda[:, :, chunk][a][:, :, None, :], q_chunk[b][:, None, :, :], out=block)
-            np.multiply(q_c[:, :, chunk][b][:, :, None, :], q_chunk[a][:, None, :, :], out=temporary)
-            block += temporary
+            np.multiply(q_c[:, :, chunk][b][:, :, None, :], q_chunk[a][:, None, :, :], out=block)
+            if with_lambda:
+                np.multiply(q_lambda[:, :, chunk][a][:, :, None, :], q_chunk[b][:, None, :, :], out=temporary)
+                block += temporary
             for i in range(3):
                 block[:, i, i, :] += gg_mu[:, chunk]
         return out.transpose(3, 0, 1, 2)
 
-    def _projected_hessian(self, f, h, mu, lam, log_j) -> NDArray[np.float64]:
+    def _projected_hessian(self, f, h, mu, lam, cross) -> NDArray[np.float64]:  # type: ignore[no-untyped-def]
         """Element Hessians with dP/dF projected onto its positive semidefinite part."""
         m = len(f)
         eye = np.eye(3)
-        # dP_ij/dF_kl = mu d_ik d_jl + (mu - lam log J) H_il H_kj + lam H_ij H_kl
+        # dP_ij/dF_kl = mu d_ik d_jl + (mu - pi) H_il H_kj + lam H_ij H_kl
         tangent = (mu[:, None, None, None, None] * eye[None, :, None, :, None] * eye[None, None, :, None, :]
-                   + (mu - lam * log_j)[:, None, None, None, None] * np.einsum("til,tkj->tijkl", h, h)
+                   + cross[:, None, None, None, None] * np.einsum("til,tkj->tijkl", h, h)
                    + lam[:, None, None, None, None] * np.einsum("tij,tkl->tijkl", h, h)).reshape(m, 9, 9)
         tangent = 0.5 * (tangent + tangent.transpose(0, 2, 1))
         values, vectors = np.linalg.eigh(tangent)
@@ -258,84 +443,133 @@ class ElasticModel:
     # --- public API -------------------------------------------------------------------------
     def energy(self, x: ArrayLike) -> float:
         """E_elas (J); +inf if any tet is inverted or flat."""
-        energy, _, _, bad = self._kernel(x, False, False, False)
-        return float("inf") if bad.any() else float(energy.sum())
+        ev = self._evaluate(x, False)
+        return float("inf") if ev.bad.any() else float(ev.energy.sum())
 
     def energy_per_tet(self, x: ArrayLike) -> NDArray[np.float64]:
-        """Ψ_t vol_t ``(m,)`` J (+inf for inverted tets)."""
-        return self._kernel(x, False, False, False)[0]
+        """``(m,)`` J, each tet's share of E_elas (+inf for inverted tets); they sum to E_elas.
+
+        For the nodal-pressure element a vertex's volumetric term is shared among its tets
+        in proportion to their compliance vol/λ.
+        """
+        return self._evaluate(x, False).energy
 
     def gradient(self, x: ArrayLike) -> NDArray[np.float64]:
         """∂E_elas/∂x ``(3n,)`` N. Raises InputError on inverted tets."""
-        _, local_gradient, _, bad = self._kernel(x, False, True, False)
-        self._refuse_inverted(bad)
-        return self._scatter_gradient(local_gradient)
+        ev = self._evaluate(x, True)
+        self._refuse_inverted(ev.bad)
+        return self._scatter_gradient(self._local_gradient(ev))
 
-    def element_gradients(self, x: ArrayLike) -> NDArray[np.float64]:
-        """Per-tet gradients ``(m, 4, 3)`` N."""
-        _, local_gradient, _, bad = self._kernel(x, False, True, False)
-        self._refuse_inverted(bad)
-        return local_gradient
+    def hessian_blocks(self, x: ArrayLike, pairs: Sequence[tuple[NDArray[np.int64], NDArray[np.int64]]],
+                       upper: bool, projection: Projection = "none", reuse_buffer: bool = False
+                       ) -> list[NDArray[np.float64]]:
+        """Local blocks of ∂²E_elas/∂x² for the sets of :meth:`coupling_sets` ``(upper)``.
 
-    def element_hessians(self, x: ArrayLike, projection: Projection = "none") -> NDArray[np.float64]:
-        """Per-tet Hessians ``(m, 4, 4, 3, 3)`` N/m in layout [tet, node a, node b, axis i, axis k].
-
-        ``projection="project"`` clamps the eigenvalues of each tet's dP/dF at zero (PSD).
+        ``pairs[0]`` are the tet pairs to fill (``(m, len(pairs[0]), 3, 3)`` N/m); the
+        nodal-pressure element adds one ``(P, 1, 3, 3)`` block per star vertex pair. With
+        ``projection="project"`` each tet's dP/dF is clamped at zero eigenvalues (the star
+        coupling is positive semidefinite already). ``reuse_buffer=True`` returns the tet
+        blocks in a model-owned buffer that the next such call overwrites.
         """
-        _, _, local_hessian, bad = self._kernel(x, False, False, True, projection)
-        self._refuse_inverted(bad)
-        return local_hessian
-
-    def element_hessian_blocks(self, x: ArrayLike, pairs: tuple[NDArray[np.int64], NDArray[np.int64]],
-                               projection: Projection = "none", reuse_buffer: bool = False) -> NDArray[np.float64]:
-        """Per-tet Hessian blocks ``(m, len(pairs[0]), 3, 3)`` N/m for local node pairs ``(a, b)``.
-
-        ``reuse_buffer=True`` returns a view of a model-owned buffer that the next call with
-        it overwrites: only for assembling at once.
-        """
-        _, _, local_hessian, bad = self._kernel(x, False, False, True, projection, pairs, reuse_buffer)
-        self._refuse_inverted(bad)
-        return local_hessian
+        ev = self._evaluate(x, True)
+        self._refuse_inverted(ev.bad)
+        blocks = [self._element_blocks(ev, projection, pairs[0], reuse_buffer)]
+        if self.coupling is not None:
+            blocks.append(self._star_blocks(ev, upper))
+        return blocks
 
     def hessian(self, x: ArrayLike, projection: Projection = "none") -> sp.csr_matrix:
         """∂²E_elas/∂x² as ``(3n, 3n)`` CSR, N/m, over the shared pattern."""
-        local_hessian = self.element_hessian_blocks(x, _ALL_PAIRS, projection, reuse_buffer=True)
-        return self.pattern.matrix(self.pattern.assemble([local_hessian]))
+        blocks = self.hessian_blocks(x, self.pattern.pairs, False, projection, reuse_buffer=True)
+        return self.pattern.matrix(self.pattern.assemble(blocks))
 
     def energy_gradient_hessian(self, x: ArrayLike, projection: Projection = "none"
                                 ) -> tuple[float, NDArray[np.float64], sp.csr_matrix]:
-        """``(E_elas, gradient (3n,), Hessian CSR)`` in one pass."""
-        energy, local_gradient, local_hessian, bad = self._kernel(x, False, True, True, projection, _ALL_PAIRS,
-                                                                  reuse_buffer=True)
-        self._refuse_inverted(bad)
-        hessian = self.pattern.matrix(self.pattern.assemble([local_hessian]))
-        return float(energy.sum()), self._scatter_gradient(local_gradient), hessian
+        """``(E_elas, gradient (3n,), Hessian CSR)``."""
+        ev = self._evaluate(x, True)
+        self._refuse_inverted(ev.bad)
+        return float(ev.energy.sum()), self._scatter_gradient(self._local_gradient(ev)), self.hessian(x, projection)
 
-    def energy_per_unit_E(self, x: ArrayLike) -> NDArray[np.float64]:
-        """∂E_elas/∂E_t ``(m,)`` m^3 (energy of each tet with E = 1 Pa)."""
-        energy, _, _, bad = self._kernel(x, True, False, False)
-        self._refuse_inverted(bad)
-        return energy
+    def material_derivatives(self, x: ArrayLike, d_modulus: sp.spmatrix | None,
+                             d_poisson: sp.spmatrix | None = None
+                             ) -> tuple[sp.csc_matrix, NDArray[np.float64]]:
+        """Derivatives of the force and the energy with respect to G material parameters.
 
-    def gradient_per_unit_E(self, x: ArrayLike) -> sp.csc_matrix:
-        """∂²E_elas/∂x∂E ``(3n, m)`` CSC, m^2: column t is tet t's gradient with E_t = 1 Pa."""
-        _, local_gradient, _, bad = self._kernel(x, True, True, False)
-        self._refuse_inverted(bad)
+        Args:
+            x: positions, m.
+            d_modulus: ``(m, G)`` sparse, Pa: dE_t/dθ_g of each tet's Young's modulus (None: 0).
+            d_poisson: ``(m, G)`` sparse: dν_t/dθ_g (None: ν does not depend on θ).
+
+        Returns:
+            ``(∂²E_elas/∂x∂θ (3n, G) CSC in N, ∂E_elas/∂θ (G,) in J)``, exact.
+        """
+        ev = self._evaluate(x, True)
+        self._refuse_inverted(ev.bad)
+        m = self.mesh.n_tets
+        columns = (d_modulus if d_modulus is not None else d_poisson)
+        if columns is None:
+            raise InputError("material_derivatives: give d_modulus, d_poisson or both")
+        n_columns = columns.shape[1]
+        zero = sp.csc_matrix((m, n_columns))
+        d_e = sp.csc_matrix(d_modulus) if d_modulus is not None else zero
+        d_nu = sp.csc_matrix(d_poisson) if d_poisson is not None else zero
+        if d_e.shape != (m, n_columns) or d_nu.shape != (m, n_columns):
+            raise InputError(f"material_derivatives: expected ({m}, G) matrices, got {d_e.shape} and {d_nu.shape}")
+        mu_per_e, lambda_per_e = lame_parameters(1.0, self.poisson_ratio, self.lame)
+        dmu_dnu, dlambda_dnu = lame_poisson_derivatives(self.poisson_ratio, self.lame)
+        e = self.youngs_modulus
+        d_mu = (sp.diags(mu_per_e) @ d_e + sp.diags(e * dmu_dnu) @ d_nu).tocsc()
+        d_lambda = (sp.diags(lambda_per_e) @ d_e + sp.diags(e * dlambda_dnu) @ d_nu).tocsc()
+        vol = self.rest_volumes
+        f, h, log_j = ev.f, ev.h, ev.log_j
+        assert h is not None
+        g = self.shape_gradients
+        # μ: linear in each tet's μ; per unit μ the energy density is ½(tr C - 3) - log J.
+        energy_mu = vol * (0.5 * (np.einsum("tij,tij->t", f, f) - 3.0) - log_j)
+        force_mu = self._per_tet_columns(vol[:, None, None] * np.matmul(g, (f - h).transpose(0, 2, 1)))
+        force = force_mu @ d_mu
+        energy = energy_mu @ d_mu
+        if self.coupling is None:
+            energy_lambda = vol * 0.5 * log_j**2
+            force = force + self._per_tet_columns((vol * log_j)[:, None, None] * np.matmul(g, h.transpose(0, 2, 1))) @ d_lambda
+        else:
+            alpha = self.stabilization
+            # ∂c_a/∂λ_t = -w_t/λ_t² for each corner a, so ∂(s²/2c)/∂λ_t = p_a² w_t / (2 λ_t²) and
+            # ∂p_a/∂λ_t = p_a w_t / (c_a λ_t²); the force Σ_a p_a ∇s_a changes along ∇s_a.
+            assert ev.nodal_pressure is not None and ev.compliance is not None
+            p, c = ev.nodal_pressure, ev.compliance
+            w = self.coupling.weights
+            tets = self.mesh.tets
+            lam_nodal = self._lam_nodal
+            energy_lambda = ((1.0 - alpha) * (0.5 * p * p)[tets].sum(axis=1) * w / lam_nodal**2
+                             + alpha * vol * 0.5 * log_j**2)
+            n = self.mesh.n_vertices
+            incidence = sp.csr_matrix((np.repeat((1.0 - alpha) * w / lam_nodal**2, 4),
+                                       (tets.ravel(), np.repeat(np.arange(m), 4))), shape=(n, m))
+            per_vertex = sp.diags(p / c) @ incidence @ d_lambda  # (n, G)
+            force = force + self._star_gradients(ev) @ per_vertex
+            if alpha:
+                force = force + self._per_tet_columns(
+                    (alpha * vol * log_j)[:, None, None] * np.matmul(g, h.transpose(0, 2, 1))) @ d_lambda
+        energy = energy + energy_lambda @ d_lambda
+        return sp.csc_matrix(force), np.asarray(energy).ravel()
+
+    def _per_tet_columns(self, local: NDArray[np.float64]) -> sp.csc_matrix:
+        """``(3n, m)`` CSC whose column t holds tet t's local vector ``local[t] (4, 3)``."""
         m = self.mesh.n_tets
         order = np.argsort(self.dofs, axis=1)
         rows = np.take_along_axis(self.dofs, order, axis=1)
-        data = np.take_along_axis(local_gradient.reshape(m, 12), order, axis=1)
+        data = np.take_along_axis(local.reshape(m, 12), order, axis=1)
         return sp.csc_matrix((data.ravel(), rows.ravel(), np.arange(0, 12 * m + 1, 12)), shape=(self.n_dofs, m))
 
-    def element_hessians_per_unit_E(self, x: ArrayLike) -> NDArray[np.float64]:
-        """∂³E_elas/∂x²∂E_t per tet: ``(m, 4, 4, 3, 3)`` N/(m Pa), tet t's Hessian with E_t = 1 Pa.
-
-        The Hessian is linear in each E_t, so this is exact; summed with weights E it gives
-        the Hessian.
-        """
-        _, _, local_hessian, bad = self._kernel(x, True, False, True)
-        self._refuse_inverted(bad)
-        return local_hessian
+    def _star_gradients(self, ev: _Evaluation) -> sp.csc_matrix:
+        """``(3n, n)`` CSC, m^2: column a is ∇s_a (nonzero on a's one-ring)."""
+        assert self.coupling is not None
+        u = self._ring_vectors(ev)
+        coupling = self.coupling
+        rows = (3 * coupling.ring_b[:, None] + np.arange(3)).ravel()
+        indptr = 3 * coupling.ring_ptr
+        return sp.csc_matrix((u.ravel(), rows, indptr), shape=(self.n_dofs, self.mesh.n_vertices))
 
     def _refuse_inverted(self, bad: NDArray[np.bool_]) -> None:
         if bad.any():

@@ -141,7 +141,7 @@ class EquilibriumSolver:
         self.free_dofs = np.flatnonzero(~constrained)
         # Newton assembles the upper block triangle only: CHOLMOD reads one triangle, and each
         # tet then needs 10 of its 16 node-pair blocks. The full pattern is built on demand.
-        self.upper_pattern = SparsePattern(n, [model.mesh.tets, *self.chamber_faces], upper=True)
+        self.upper_pattern = self._build_pattern(upper=True)
         self._full_pattern: SparsePattern | None = None
         self._gather, self._template = self.upper_pattern.submatrix_map(self.free_dofs)
         self.linear_solver = SparseSPDSolver(backend)
@@ -177,21 +177,30 @@ class EquilibriumSolver:
                 pressure += p_i * chamber_volume_gradient(x, faces)
         return elastic, pressure
 
+    def _build_pattern(self, upper: bool) -> SparsePattern:
+        sets, pairs = self.model.coupling_sets(upper)
+        self._n_model_sets = len(sets)
+        return SparsePattern(self.model.mesh.n_vertices, [*sets, *self.chamber_faces], upper=upper,
+                             pairs=[*pairs, *([None] * len(self.chamber_faces))])
+
     @property
     def pattern(self) -> SparsePattern:
         """Full (both triangles) pattern of ``∂²E_sys/∂x²`` over all dofs, built on first use."""
         if self._full_pattern is None:
-            self._full_pattern = SparsePattern(self.model.mesh.n_vertices,
-                                               [self.model.mesh.tets, *self.chamber_faces])
+            self._full_pattern = self._build_pattern(upper=False)
         return self._full_pattern
 
     def _hessian_data(self, pattern: SparsePattern, x: ArrayLike, pressures: ArrayLike,
                       model: ElasticModel | None, projection: str) -> NDArray[np.float64]:
         model = model or self.model
+        if model.element != self.model.element or model.mesh is not self.model.mesh:
+            raise InputError(f"EquilibriumSolver: a {model.element!r} model on another mesh or element than "
+                             f"the solver's {self.model.element!r} one")
         p = self._pressures(pressures)
-        local: list[NDArray[np.float64] | None] = [
-            model.element_hessian_blocks(x, pattern.pairs[0], projection, reuse_buffer=True)]  # type: ignore[arg-type]
-        for p_i, faces, (a, b) in zip(p, self.chamber_faces, pattern.pairs[1:]):
+        k = self._n_model_sets
+        local: list[NDArray[np.float64] | None] = list(
+            model.hessian_blocks(x, pattern.pairs[:k], pattern.upper, projection, reuse_buffer=True))  # type: ignore[arg-type]
+        for p_i, faces, (a, b) in zip(p, self.chamber_faces, pattern.pairs[k:]):
             local.append(-p_i * element_volume_hessians(x, faces)[:, a, b] if p_i != 0.0 else None)
         return pattern.assemble(local)
 

@@ -17,6 +17,9 @@ class FemParams:
     """Newton solver and material-model settings.
 
     Attributes:
+        element: ``"nodal_pressure"`` (the locking-free average-nodal-pressure tet, default) or
+            ``"linear"`` (the paper's linear tet, which locks near ν = 0.5); see
+            :mod:`pneu_ros.fem.elastic`.
         lame: ``"paper"`` (λ = E/(3(1-2ν)), paper eq. 1) or ``"standard"`` Lamé λ.
         poisson_ratio: default ν when a caller gives none.
         newton_tolerance: converged when ||force residual on free dofs|| / ||load|| is below it.
@@ -42,8 +45,9 @@ class FemParams:
         untangle_rounds: rounds of regularized untangling of the Laplacian first guess.
     """
 
+    element: str = "nodal_pressure"
     lame: str = "paper"
-    poisson_ratio: float = 0.45
+    poisson_ratio: float = 0.49
     newton_tolerance: float = 1e-8
     max_newton_iterations: int = 50
     pd_strategy: str = "identity"
@@ -58,6 +62,10 @@ class FemParams:
     untangle_rounds: int = 6
 
     def __post_init__(self) -> None:
+        from .elastic import ELEMENTS
+
+        if self.element not in ELEMENTS:
+            raise InputError(f"fem.element: {self.element!r} is not one of {', '.join(ELEMENTS)}")
         if self.lame not in ("paper", "standard"):
             raise InputError(f"fem.lame: {self.lame!r} is not one of paper, standard")
         if self.pd_strategy not in PD_STRATEGIES:

@@ -89,7 +89,7 @@ def table1_row(problem: DesignProblem, result: DesignResult) -> dict[str, Any]:
 def write_design_bundle(directory: str | os.PathLike[str], problem: DesignProblem, result: DesignResult,
                         params: OptimizeParams, lame: str = "paper", tet_kind: ArrayLike | None = None,
                         timings: dict[str, float] | None = None, extra: dict[str, Any] | None = None,
-                        picture: bool = True) -> dict[str, Any]:
+                        picture: bool = True, element: str = "nodal_pressure") -> dict[str, Any]:
     """Write the bundle files into ``directory`` (each file atomically); returns design.json's content.
 
     ``directory`` is normally the staging directory of :func:`pneu_ros.atomic.atomic_directory`,
@@ -104,8 +104,9 @@ def write_design_bundle(directory: str | os.PathLike[str], problem: DesignProble
     fixed = np.zeros(mesh.n_vertices, dtype=bool) if problem.fixed is None else np.asarray(problem.fixed, dtype=bool)
     arrays: dict[str, NDArray[Any]] = {
         "vertices": mesh.vertices, "tets": mesh.tets, "region": mesh.region,
-        "youngs_modulus": result.tet_modulus, "poisson_ratio": np.array(params.poisson_ratio),
-        "lame": np.array(lame), "outer_faces": problem.outer_faces, "n_outer": np.array(problem.n_outer),
+        "youngs_modulus": result.tet_modulus,
+        "poisson_ratio": problem.materials.poisson_of(result.tet_modulus),
+        "lame": np.array(lame), "element": np.array(element), "outer_faces": problem.outer_faces, "n_outer": np.array(problem.n_outer),
         "fixed": fixed, "tet_kind": kind, "tet_group": problem.materials.group,
         "n_chambers": np.array(len(problem.chamber_faces)), "pressures": result.pressures,
     }
@@ -141,7 +142,9 @@ def write_design_bundle(directory: str | os.PathLike[str], problem: DesignProble
         "youngs_modulus": result.group_modulus.tolist(),
         "materials": {"youngs_modulus_soft": params.youngs_modulus_soft,
                       "youngs_modulus_stiff": params.youngs_modulus_stiff,
-                      "poisson_ratio": params.poisson_ratio, "interpolation": params.interpolation, "lame": lame},
+                      "poisson_ratio_soft": params.poisson_ratio_soft,
+                      "poisson_ratio_stiff": params.poisson_ratio_stiff,
+                      "interpolation": params.interpolation, "lame": lame, "element": element},
         "optimization": {"stop_reason": result.stop_reason, "objective": result.objective,
                          "match_term": result.match_term, "energy_term": result.energy_term,
                          "alpha": params.alpha, "n_unknowns": result.n_unknowns,
@@ -168,8 +171,9 @@ class DesignBundle:
         path: the bundle directory.
         mesh: the design tet mesh, m.
         youngs_modulus: ``(m,)`` Pa per tet.
-        poisson_ratio: ν.
+        poisson_ratio: ``(m,)`` ν per tet (a bundle from before per-tet ν holds one value).
         lame: Lamé option of the energy (``"paper"`` or ``"standard"``).
+        element: the tet element it was designed with (bundles without one: ``"linear"``).
         chamber_faces: per chamber ``(f, 3) int64`` wall triangles.
         outer_faces: ``(f, 3) int64`` outer surface triangles (ids < n_outer).
         n_outer: number of outer surface vertices (the first ones of ``mesh``).
@@ -184,7 +188,7 @@ class DesignBundle:
     path: Path
     mesh: TetMesh
     youngs_modulus: NDArray[np.float64]
-    poisson_ratio: float
+    poisson_ratio: NDArray[np.float64]
     lame: str
     chamber_faces: tuple[NDArray[np.int64], ...]
     outer_faces: NDArray[np.int64]
@@ -195,6 +199,7 @@ class DesignBundle:
     pressures: NDArray[np.float64]
     design: dict[str, Any]
     targets: tuple[NDArray[np.float64], ...] = ()
+    element: str = "linear"
     equilibria: tuple[NDArray[np.float64], ...] = ()
 
 
@@ -212,7 +217,8 @@ def load_design_bundle(directory: str | os.PathLike[str]) -> DesignBundle:
         n_chambers = int(data["n_chambers"])
         bundle = DesignBundle(
             path=d, mesh=mesh, youngs_modulus=np.asarray(data["youngs_modulus"], dtype=np.float64),
-            poisson_ratio=float(data["poisson_ratio"]), lame=str(data["lame"]),
+            poisson_ratio=np.broadcast_to(np.asarray(data["poisson_ratio"], dtype=np.float64), (mesh.n_tets,)).copy(),
+            lame=str(data["lame"]), element=str(data["element"]) if "element" in data else "linear",
             chamber_faces=tuple(np.asarray(data[f"chamber_faces_{i}"], dtype=np.int64) for i in range(n_chambers)),
             outer_faces=np.asarray(data["outer_faces"], dtype=np.int64), n_outer=int(data["n_outer"]),
             fixed=np.asarray(data["fixed"], dtype=bool), chamber_names=tuple(design["chamber_names"]),
@@ -246,7 +252,7 @@ def _bundle_solver(bundle: DesignBundle):  # type: ignore[no-untyped-def]
     from ..fem.elastic import ElasticModel
     from ..fem.equilibrium import EquilibriumSolver
 
-    model = ElasticModel(bundle.mesh, bundle.youngs_modulus, bundle.poisson_ratio, bundle.lame)
+    model = ElasticModel(bundle.mesh, bundle.youngs_modulus, bundle.poisson_ratio, bundle.lame, bundle.element)
     return EquilibriumSolver(model, bundle.chamber_faces, bundle.fixed if bundle.fixed.any() else None)
 
 

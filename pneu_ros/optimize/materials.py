@@ -6,7 +6,14 @@ Log-linear (option): :math:`E = E_\text{soft}^{1-\beta}E_\text{stiff}^{\beta}`, 
 :math:`\partial E/\partial t = E \log(E_\text{stiff}/E_\text{soft})\,\beta(1-\beta)`; it spreads
 the useful range of β evenly over the orders of magnitude between the two materials.
 
-Tets outside every group keep a fixed modulus: always-rigid tets E_stiff, the rest E_soft.
+Poisson's ratio follows the same blend (not in the paper, which uses one ν): a tet whose E
+lies a fraction :math:`w = (E - E_\text{soft})/(E_\text{stiff} - E_\text{soft})` of the way to the
+stiff material gets :math:`\nu = \nu_\text{soft} + w\,(\nu_\text{stiff} - \nu_\text{soft})`, so
+:math:`\partial\nu/\partial t = (\nu_\text{stiff}-\nu_\text{soft})/(E_\text{stiff}-E_\text{soft})\,\partial E/\partial t`.
+With the linear law w = β; equal ν at both ends gives the paper's single ν.
+
+Tets outside every group keep a fixed modulus: always-rigid tets E_stiff, the rest E_soft
+(and the ν of that end).
 """
 
 from __future__ import annotations
@@ -65,6 +72,7 @@ class MaterialMap:
         n_groups: G.
         soft, stiff: E_soft, E_stiff, Pa.
         interpolation: ``"linear"`` or ``"log-linear"``.
+        soft_poisson, stiff_poisson: ν of the two ends (the palette's base materials).
     """
 
     base_modulus: NDArray[np.float64]
@@ -73,6 +81,8 @@ class MaterialMap:
     soft: float
     stiff: float
     interpolation: str = "linear"
+    soft_poisson: float = 0.49
+    stiff_poisson: float = 0.40
 
     def __post_init__(self) -> None:
         group = np.asarray(self.group, dtype=np.int64)
@@ -110,6 +120,23 @@ class MaterialMap:
     def modulus_derivative(self, t: ArrayLike) -> NDArray[np.float64]:
         """``(G,)`` dE_g/dt_g, Pa."""
         return modulus_derivative(sigmoid(t), self.soft, self.stiff, self.interpolation)
+
+    @property
+    def _poisson_slope(self) -> float:
+        return (self.stiff_poisson - self.soft_poisson) / (self.stiff - self.soft)
+
+    def poisson_of(self, modulus: ArrayLike) -> NDArray[np.float64]:
+        """ν of a blend with Young's modulus ``modulus`` (Pa), along the soft-stiff line."""
+        return self.soft_poisson + self._poisson_slope * (np.asarray(modulus, dtype=np.float64) - self.soft)
+
+    def tet_poisson(self, t: ArrayLike) -> NDArray[np.float64]:
+        """``(m,)`` ν per tet at logits ``t (G,)``."""
+        return self.poisson_of(self.tet_modulus(t))
+
+    def tet_derivatives(self, t: ArrayLike) -> tuple[sp.csc_matrix, sp.csc_matrix]:
+        """``(dE_tet/dt (m, G) Pa, dν_tet/dt (m, G))``, sparse: column g is nonzero on group g."""
+        d_modulus = self.indicator @ sp.diags(self.modulus_derivative(t))
+        return sp.csc_matrix(d_modulus), sp.csc_matrix(d_modulus * self._poisson_slope)
 
 
 def kmeans_groups(points: NDArray[np.float64], n_groups: int, seed: int = 0, iterations: int = 30

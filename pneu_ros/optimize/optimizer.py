@@ -367,7 +367,7 @@ def design_problem(design: Any, params: OptimizeParams = OptimizeParams(), mode:
     else:
         raise InputError(f"mode: {mode!r} is not one of frame, homogeneous, full-space")
     materials = MaterialMap(base, group, n_groups, params.youngs_modulus_soft, params.youngs_modulus_stiff,
-                            params.interpolation)
+                            params.interpolation, params.poisson_ratio_soft, params.poisson_ratio_stiff)
     if fixed is None:
         fixed = getattr(design, "fixed", None)
     if fixed is None:

@@ -19,7 +19,9 @@ class OptimizeParams:
     Attributes:
         youngs_modulus_soft: E_soft, Pa (a TangoPlus-like soft photopolymer).
         youngs_modulus_stiff: E_stiff, Pa (VeroBlack-like rigid photopolymer, as in the paper).
-        poisson_ratio: ν of both base materials (the paper assumes one ν).
+        poisson_ratio_soft, poisson_ratio_stiff: ν of the two base materials (config/materials.yaml:
+            TangoPlus 0.49, VeroBlackPlus 0.40); a blend's ν follows its E between them. The
+            paper assumes one ν: set both to it.
         interpolation: ``"linear"`` E = (1-β)E_soft + βE_stiff (the paper) or ``"log-linear"``
             E = E_soft^(1-β) E_stiff^β.
         alpha: weight α of the squared elastic energy term (paper: 0.001).
@@ -57,7 +59,8 @@ class OptimizeParams:
 
     youngs_modulus_soft: float = 1.01e6
     youngs_modulus_stiff: float = 2.5e9
-    poisson_ratio: float = 0.45
+    poisson_ratio_soft: float = 0.49
+    poisson_ratio_stiff: float = 0.40
     interpolation: str = "linear"
     alpha: float = 0.001
     initial_beta: float = 0.5
@@ -84,8 +87,9 @@ class OptimizeParams:
         if not 0 < self.youngs_modulus_soft < self.youngs_modulus_stiff:
             raise InputError(f"optimize.youngs_modulus_soft/stiff: need 0 < E_soft < E_stiff, got "
                              f"{self.youngs_modulus_soft} and {self.youngs_modulus_stiff}")
-        if not -1.0 < self.poisson_ratio < 0.5:
-            raise InputError(f"optimize.poisson_ratio: must lie in (-1, 0.5), got {self.poisson_ratio}")
+        for name in ("poisson_ratio_soft", "poisson_ratio_stiff"):
+            if not -1.0 < getattr(self, name) < 0.5:
+                raise InputError(f"optimize.{name}: must lie in (-1, 0.5), got {getattr(self, name)}")
         if self.interpolation not in INTERPOLATIONS:
             raise InputError(f"optimize.interpolation: {self.interpolation!r} is not one of "
                              f"{', '.join(INTERPOLATIONS)}")

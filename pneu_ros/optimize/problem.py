@@ -24,8 +24,8 @@ Jacobian at equilibrium (Appendix A). With :math:`A = \partial^2 E_\text{sys}/\p
 paper's :math:`-K`, *unprojected*, on the free dofs):
 :math:`\partial x/\partial p_c = A^{-1}\,\partial V_c/\partial x` and
 :math:`\partial x/\partial t_g = -A^{-1} \sum_{\text{tet}\in g} (\partial\nabla E_\text{elas}/\partial E_\text{tet})\, dE_g/dt_g`,
-where the sum over a group is one sparse product of ``gradient_per_unit_E`` with the group
-indicator matrix. A is factorized at most once per target per iteration (usually not at all:
+where the sum over a group comes from ``ElasticModel.material_derivatives`` with each tet's
+dE/dt and dν/dt (exact for either element). A is factorized at most once per target per iteration (usually not at all:
 the equilibrium solve's last Newton factorization is reused, see :meth:`_newton_factor`), and
 all right-hand sides are solved as one block. Only the upper triangle is assembled (CHOLMOD
 reads one). If A is indefinite (an unstable equilibrium) a general LU is used instead and
@@ -144,6 +144,21 @@ class _GeneralSolver:
         return np.asarray(self._lu.solve(np.asarray(rhs, dtype=np.float64))).reshape(np.shape(rhs))
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class RightHandSides:
+    """One target's material and pressure derivatives at its equilibrium.
+
+    Attributes:
+        material: ``(f, G)`` sparse, N: -∂(∇E_elas)/∂t on the free dofs.
+        pressure: ``(f, C)`` N: ∂(Σ p_c ∇V_c)/∂q_c on the free dofs.
+        energy: ``(G,)`` J: ∂E_elas/∂t at fixed positions.
+    """
+
+    material: sp.csc_matrix
+    pressure: NDArray[np.float64]
+    energy: NDArray[np.float64]
+
+
 @dataclasses.dataclass
 class Linearization:
     """The Gauss–Newton model at a state: ``H = J^T J``, ``g = J^T r`` and what predicts x."""
@@ -151,7 +166,7 @@ class Linearization:
     hessian: NDArray[np.float64]
     gradient: NDArray[np.float64]
     factors: list[object]
-    rhs: list[tuple[sp.csc_matrix, NDArray[np.float64]]]
+    rhs: list[RightHandSides]
     indefinite: int
 
 
@@ -173,7 +188,7 @@ class PneumaticObjective:
         self.n_chambers = len(problem.chamber_faces)
         self.n_outer = problem.n_outer
         t0 = np.full(self.n_groups, np.log(params.initial_beta) - np.log1p(-params.initial_beta))
-        self.model = ElasticModel(mesh, mat.tet_modulus(t0), params.poisson_ratio, fem_params.lame)
+        self.model = ElasticModel(mesh, mat.tet_modulus(t0), mat.tet_poisson(t0), fem_params.lame, fem_params.element)
         fixed = problem.fixed
         self.floating = fixed is None or not np.any(fixed)
         self.solver = EquilibriumSolver(self.model, problem.chamber_faces, None if self.floating else fixed, backend)
@@ -249,7 +264,8 @@ class PneumaticObjective:
 
         ``trial=True`` uses the smaller Newton budget and looser tolerance of a trial step.
         """
-        model = self.model.with_youngs_modulus(self.problem.materials.tet_modulus(logits))
+        materials = self.problem.materials
+        model = self.model.with_material(materials.tet_modulus(logits), materials.tet_poisson(logits))
         fem_params = self.trial_fem_params if trial else self.fem_params
         equilibria = []
         factors: list[object | None] = []
@@ -351,23 +367,25 @@ class PneumaticObjective:
             full = reduced + sp.triu(reduced, k=1, format="csr").T
             return _GeneralSolver(full), True
 
-    def _right_hand_sides(self, j: int, state: State) -> tuple[sp.csc_matrix, NDArray[np.float64]]:
-        """``∂f/∂t`` (sparse, free dofs x G) and ``∂f/∂q`` (dense, free dofs x C) for target j."""
+    def _right_hand_sides(self, j: int, state: State) -> RightHandSides:
+        """``∂f/∂t`` (sparse, free dofs x G), ``∂f/∂q`` (dense, free dofs x C) and ``∂E_elas/∂t`` (G,)
+        for target j."""
         x = state.equilibria[j].x
-        derivative = self.problem.materials.modulus_derivative(state.logits)
         if self.n_groups:
-            per_group = state.model.gradient_per_unit_E(x) @ self.indicator  # (3n, G)
-            material = -(sp.csc_matrix(per_group)[self.free] @ sp.diags(derivative)).tocsc()
+            d_modulus, d_poisson = self.problem.materials.tet_derivatives(state.logits)
+            force, energy = state.model.material_derivatives(x, d_modulus, d_poisson)
+            material = -sp.csc_matrix(force[self.free])
         else:
             material = sp.csc_matrix((len(self.free), 0))
+            energy = np.zeros(0)
         pressure = np.column_stack([chamber_volume_gradient(x, f)[self.free] * self.pressure_scale
                                     for f in self.problem.chamber_faces])
-        return material, pressure
+        return RightHandSides(material, pressure, energy)
 
     def target_jacobian(self, j: int, state: State, factor: object,
-                        rhs: tuple[sp.csc_matrix, NDArray[np.float64]]) -> NDArray[np.float64]:
+                        rhs: RightHandSides) -> NDArray[np.float64]:
         """Target j's residual Jacobian ``(3*n_outer + 1, n_local)`` over :meth:`columns`."""
-        material, pressure = rhs
+        material, pressure = rhs.material, rhs.pressure
         x = state.equilibria[j].x
         n_sens = self.n_groups + self.n_chambers
         jac = np.zeros((3 * self.n_outer + 1, self.n_local))
@@ -393,9 +411,7 @@ class PneumaticObjective:
             jac[:-1, start:stop] = outer
             jac[-1, start:stop] = energy_factor * (elastic_gradient @ sensitivity)
         if self.n_groups:
-            direct = state.model.energy_per_unit_E(x) @ self.indicator
-            jac[-1, : self.n_groups] += energy_factor * np.asarray(direct).ravel() * \
-                self.problem.materials.modulus_derivative(state.logits)
+            jac[-1, : self.n_groups] += energy_factor * rhs.energy
         if self.n_rigid:
             z = (x[: self.n_outer] - self.centre) @ rotation.T
             weight = self.sqrt_weights[:, None] / self.length
@@ -463,7 +479,7 @@ class PneumaticObjective:
             if linearization is None:
                 guesses.append(x)
                 continue
-            material, pressure = linearization.rhs[j]
+            material, pressure = linearization.rhs[j].material, linearization.rhs[j].pressure
             load = material @ dt + pressure @ dq[j]
             change = np.zeros(x.size)
             change[self.free] = linearization.factors[j].solve(load)

@@ -189,7 +189,9 @@ def test_pressure_tangent_matches_finite_differences_and_predicts_the_next_equil
 
 def test_a_newton_step_never_shrinks_a_tet_below_the_det_floor(hollow_ball: tuple[TetMesh, np.ndarray]) -> None:
     mesh, chamber = hollow_ball
-    model = ElasticModel(mesh, 1e5, 0.45)
+    # The linear element: its first full step at this pressure crushes a tet (the nodal-pressure
+    # element's softer volume response does not), and the floor is the line search's, not the element's.
+    model = ElasticModel(mesh, 1e5, 0.45, element="linear")
     # A large pressure: the first full Newton step from rest (the linear solution) overshoots.
     one_step = dict(max_newton_iterations=1, newton_tolerance=1e-14)
     free_run = solve_equilibrium(model, [chamber], [2e5], params=FemParams(max_det_shrink=0.0, **one_step))
