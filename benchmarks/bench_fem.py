@@ -1,6 +1,8 @@
 """FEM core benchmark: one inflation solve on a 12.6k-tet and a 63k-tet cylinder with one
-chamber, ours against scikit-fem's hyperelasticity on the same mesh, energy and pressure,
-plus energy/gradient/Hessian assembly throughput on one core.
+chamber, per element and ν, ours against scikit-fem's hyperelasticity on the same mesh, energy
+and pressure (the linear element, which is the energy the peer writes), plus energy/gradient/
+Hessian assembly throughput on one core, and the accuracy of each element against a radial
+1-D solve of a thick sphere (issue 16's case: R 20 mm, 10 mm cavity, E 0.6 MPa, 20 kPa).
 
 Run: ``.venv/bin/python benchmarks/bench_fem.py`` (``--quick`` skips the peer on the large
 mesh). Prints a Markdown table; targets: 12.6k tets in <= 2 s and >= 5x faster than the
@@ -28,6 +30,8 @@ from pneu_ros.mesh import TetMesh, cylinder_surface, tetrahedralize
 YOUNGS = 5.0e5  # Pa
 POISSON = 0.45
 PRESSURE = 5.0e4  # Pa gauge
+# (element, ν) per row: the paper's tet at the old design ν, then both at the palette's ν.
+VARIANTS = (("linear", 0.45), ("linear", 0.49), ("nodal_pressure", 0.49))
 TOLERANCE = 1e-8
 
 # (label, surface edge length m, max tet volume m^3): about the paper's cylinders.
@@ -43,13 +47,14 @@ def build_mesh(edge: float, max_volume: float | None) -> tuple[TetMesh, np.ndarr
     return mesh, chamber, fixed
 
 
-def solve_ours(mesh: TetMesh, chamber: np.ndarray, fixed: np.ndarray, repeats: int = 3):  # type: ignore[no-untyped-def]
+def solve_ours(mesh: TetMesh, chamber: np.ndarray, fixed: np.ndarray, repeats: int = 3,  # type: ignore[no-untyped-def]
+               element: str = "linear", poisson: float = POISSON):
     """Best of ``repeats`` cold solves (model, pattern, analysis and Newton from rest each time):
     the machine is shared, and the minimum is the least disturbed run."""
     best = None
     for _ in range(repeats):
         start = time.perf_counter()
-        model = ElasticModel(mesh, YOUNGS, POISSON)
+        model = ElasticModel(mesh, YOUNGS, poisson, element=element)
         solver = EquilibriumSolver(model, [chamber], fixed)
         setup = time.perf_counter() - start
         result = solver.solve([PRESSURE], params=FemParams(newton_tolerance=TOLERANCE))
@@ -59,14 +64,15 @@ def solve_ours(mesh: TetMesh, chamber: np.ndarray, fixed: np.ndarray, repeats: i
     return best
 
 
-def solve_scikit_fem(mesh: TetMesh, chamber: np.ndarray, fixed: np.ndarray):  # type: ignore[no-untyped-def]
+def solve_scikit_fem(mesh: TetMesh, chamber: np.ndarray, fixed: np.ndarray,  # type: ignore[no-untyped-def]
+                     poisson: float = POISSON):
     """Newton with scikit-fem assembly and its default solver; returns (x, iterations, seconds)."""
     from skfem import (Basis, BilinearForm, ElementTetP1, ElementVector, FacetBasis, LinearForm, MeshTet,
                        condense, solve)
     from skfem.helpers import ddot, det, grad, inv, mul, transpose
 
     start = time.perf_counter()
-    mu, lam = (float(v) for v in lame_parameters(YOUNGS, POISSON, "paper"))
+    mu, lam = (float(v) for v in lame_parameters(YOUNGS, poisson, "paper"))
     skmesh = MeshTet(mesh.vertices.T.copy(), mesh.tets.T.copy())
     element = ElementVector(ElementTetP1())
     basis = Basis(skmesh, element, intorder=1)
@@ -136,13 +142,14 @@ def solve_scikit_fem(mesh: TetMesh, chamber: np.ndarray, fixed: np.ndarray):  # 
     return x, iterations, time.perf_counter() - start
 
 
-def assembly_throughput(mesh: TetMesh, repeats: int = 9) -> tuple[float, float]:
+def assembly_throughput(mesh: TetMesh, repeats: int = 9, element: str = "linear",
+                        poisson: float = POISSON) -> tuple[float, float]:
     """Energy + gradient + full CSR Hessian per second, in tets/s, pinned to one core.
 
     Returns ``(by CPU time, by wall time)``, each the best of ``repeats``: on a shared
     machine the wall clock also counts other processes' turns on that core.
     """
-    model = ElasticModel(mesh, YOUNGS, POISSON)
+    model = ElasticModel(mesh, YOUNGS, poisson, element=element)
     x = mesh.vertices * 1.01 + 1e-4 * np.sin(mesh.vertices * 400.0)
     model.energy_gradient_hessian(x)  # builds the pattern once
     affinity = os.sched_getaffinity(0)
@@ -170,31 +177,70 @@ def machine() -> str:
     return f"{os.cpu_count()} cores, {model}, Python {platform.python_version()}, sparse solver {backend_name()} ({blas})"
 
 
+def sphere_accuracy(subdivisions: int = 4, max_volume: float = 3.5e-8) -> None:
+    """Relative error of the cavity's volume change against the radial 1-D reference, per element and ν."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "fem"))
+    from radial_sphere import inflate_sphere
+
+    from pneu_ros.fem import chamber_volume, solve_equilibrium
+    from pneu_ros.mesh import sphere_surface
+
+    inner, outer, youngs, pressure = 10e-3, 20e-3, 0.6e6, 20e3
+    outer_v, outer_f = sphere_surface(outer, subdivisions)
+    inner_v, inner_f = sphere_surface(inner, subdivisions)
+    mesh = tetrahedralize(outer_v, outer_f, holes=[(inner_v, inner_f)], max_volume=max_volume)
+    chamber = inner_f + len(outer_v)
+    rest = chamber_volume(mesh.vertices, chamber)
+    print(f"\nThick sphere (R {outer * 1e3:g} mm, cavity {inner * 1e3:g} mm, E {youngs:g} Pa, {pressure:g} Pa gauge), "
+          f"{mesh.n_tets} tets, {mesh.n_vertices} vertices: error of the cavity's relative volume change "
+          "against the radial 1-D solve (solve time in s)\n")
+    print("| ν | linear | nodal_pressure |")
+    print("|---|---|---|")
+    for nu in (0.3, 0.45, 0.49):
+        mu, lam = lame_parameters(youngs, nu, "paper")
+        radius = inflate_sphere(inner, outer, pressure, float(mu), float(lam))
+        reference = (radius**3 - inner**3) / inner**3
+        cells = []
+        for element in ("linear", "nodal_pressure"):
+            start = time.perf_counter()
+            result = solve_equilibrium(ElasticModel(mesh, youngs, nu, element=element), [chamber], [pressure])
+            change = (result.chamber_volumes[0] - rest) / rest
+            cells.append(f"{100 * (change - reference) / reference:+.1f} % ({time.perf_counter() - start:.1f})")
+        print(f"| {nu} | {' | '.join(cells)} |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="skip the scikit-fem peer on the 63k mesh")
     args = parser.parse_args()
     print(f"Machine: {machine()}; load average at start {os.getloadavg()[0]:.1f}")
-    print(f"Material E = {YOUNGS:g} Pa, nu = {POISSON}, paper lambda; chamber pressure {PRESSURE:g} Pa; "
+    print(f"Material E = {YOUNGS:g} Pa, paper lambda; chamber pressure {PRESSURE:g} Pa; "
           f"bottom cap fixed; tolerance {TOLERANCE:g} (relative force residual). Ours: best of 3 cold "
-          "solves; peer: one; assembly: energy + gradient + full CSR Hessian, best of 9, pinned to one core.\n")
-    print("| mesh | tets | vertices | ours: setup + solve (s) | Newton its | scikit-fem (s) | its | speed-up "
-          "| max |x_ours - x_peer| / max |u| | assembly, 1 core, CPU / wall (tets/s) |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "solves; peer (linear element only, the same energy): one; assembly: energy + gradient + "
+          "full CSR Hessian, best of 9, pinned to one core.\n")
+    print("| mesh | tets | vertices | element | ν | ours: setup + solve (s) | Newton its | scikit-fem (s) | its "
+          "| speed-up | max |x_ours - x_peer| / max |u| | assembly, 1 core, CPU / wall (tets/s) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for label, edge, max_volume in MESHES:
         mesh, chamber, fixed = build_mesh(edge, max_volume)
-        result, setup, ours = solve_ours(mesh, chamber, fixed)
-        throughput = assembly_throughput(mesh)
-        if args.quick and label != MESHES[0][0]:
-            peer_cells = "not run | | | "
-        else:
-            x_peer, peer_iterations, peer = solve_scikit_fem(mesh, chamber, fixed)
-            displacement = np.linalg.norm(result.x - mesh.vertices, axis=1).max()
-            difference = np.linalg.norm(result.x - x_peer, axis=1).max() / displacement
-            peer_cells = f"{peer:.2f} | {peer_iterations} | {peer / ours:.1f}x | {difference:.1e}"
-        print(f"| {label} | {mesh.n_tets} | {mesh.n_vertices} | {setup:.2f} + {ours - setup:.2f} = {ours:.2f} "
-              f"| {result.newton_iterations}{'' if result.converged else ' (not converged)'} | {peer_cells} "
-              f"| {throughput[0]:,.0f} / {throughput[1]:,.0f} |")
+        for element, poisson in VARIANTS:
+            result, setup, ours = solve_ours(mesh, chamber, fixed, element=element, poisson=poisson)
+            throughput = assembly_throughput(mesh, element=element, poisson=poisson)
+            if element != "linear" or (args.quick and label != MESHES[0][0]):
+                peer_cells = "not run | | | "
+            else:
+                x_peer, peer_iterations, peer = solve_scikit_fem(mesh, chamber, fixed, poisson)
+                displacement = np.linalg.norm(result.x - mesh.vertices, axis=1).max()
+                difference = np.linalg.norm(result.x - x_peer, axis=1).max() / displacement
+                peer_cells = f"{peer:.2f} | {peer_iterations} | {peer / ours:.1f}x | {difference:.1e}"
+            print(f"| {label} | {mesh.n_tets} | {mesh.n_vertices} | {element} | {poisson} "
+                  f"| {setup:.2f} + {ours - setup:.2f} = {ours:.2f} "
+                  f"| {result.newton_iterations}{'' if result.converged else ' (not converged)'} | {peer_cells} "
+                  f"| {throughput[0]:,.0f} / {throughput[1]:,.0f} |")
+    sphere_accuracy()
     print(f"\nLoad average at the end: {os.getloadavg()[0]:.1f}")
 
 

@@ -55,6 +55,9 @@ chambers:
   # Softest material of the boundary-driven deformation (Pa); the shapes do not depend on it.
   softest_youngs_modulus: 1.0e+6
   poisson_ratio: 0.45
+  # Tet element of this geometric deformation: linear, not fem.element. With the nodal-pressure
+  # element Newton does not converge on volume-gaining targets (3 of the 8 scenes at --coarse).
+  element: linear
   # Relative force residual of the boundary-driven Newton solve.
   fem_tolerance: 1.0e-6
   # TetGen volume bound (m^3); 0 = quality meshing only.

@@ -62,6 +62,12 @@ class ChamberParams:
         softest_youngs_modulus: E of the softest material, Pa (the boundary-driven shapes do
             not depend on it).
         poisson_ratio: nu of the soft material.
+        element: the tet element of the boundary-driven deformation: ``"linear"``, not the FEM
+            core's default. The deformation is a geometric map that says where a target gains
+            volume; with the nodal-pressure element, whose tets may change volume against their
+            neighbours, its Newton solve does not converge on volume-gaining targets (measured:
+            cylinder-expand, bending-cylinder and breathing at --coarse, residual 0.2-0.6 after
+            50 steps), while the linear tet solves all eight scenes.
         fem_tolerance: relative force residual of the boundary-driven Newton solve (volume
             changes need far less than the FEM core's default accuracy).
         max_tet_volume: TetGen volume bound, m^3 (0: none).
@@ -87,6 +93,7 @@ class ChamberParams:
     wall_thickness: float = 6e-3
     softest_youngs_modulus: float = 1.0e6
     poisson_ratio: float = 0.45
+    element: str = "linear"
     fem_tolerance: float = 1e-6
     max_tet_volume: float = 0.0
     grid_spacing: float = 0.8e-3
@@ -562,8 +569,9 @@ def deform_to_targets(tet_mesh: TetMesh, targets: tuple[NDArray[np.float64], ...
     from ..errors import ConvergenceError
     from ..fem import BoundaryDrivenSolver, ElasticModel, FemParams
 
-    fem_params = FemParams(newton_tolerance=params.fem_tolerance, poisson_ratio=params.poisson_ratio)
-    model = ElasticModel(tet_mesh, params.softest_youngs_modulus, params.poisson_ratio)
+    fem_params = FemParams(newton_tolerance=params.fem_tolerance, poisson_ratio=params.poisson_ratio,
+                           element=params.element)
+    model = ElasticModel(tet_mesh, params.softest_youngs_modulus, params.poisson_ratio, element=params.element)
     # One solver for all targets: Laplacian factorization, pattern and analysis made once.
     solver = BoundaryDrivenSolver(model, np.arange(len(targets[0])))
     import sys

@@ -13,7 +13,7 @@ from pneu_ros.cli.simulate import fix_mask
 from pneu_ros.errors import InputError
 from pneu_ros.mesh import cylinder_surface, read_surface, read_tet_mesh, sphere_surface, write_surface
 
-JSON_KEYS = {"converged", "newton_iterations", "residual", "n_vertices", "n_tets", "chamber_volume_rest",
+JSON_KEYS = {"converged", "newton_iterations", "residual", "n_vertices", "n_tets", "element", "chamber_volume_rest",
              "chamber_volume", "outer_volume_rest", "outer_volume", "max_displacement", "seconds"}
 
 

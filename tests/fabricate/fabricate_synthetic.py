@@ -56,7 +56,7 @@ def synthetic_design(with_targets: bool = True, seed: int = 0) -> FabricationInp
     probe = FabricationInput(mesh=mesh, youngs_modulus=youngs, tet_kind=kind, tet_group=group,
                              chamber_faces=(chamber,), outer_faces=outer, pressures=pressures,
                              targets=(mesh.vertices[:n_outer],))
-    target = fem_simulator(probe)(youngs)[0][:n_outer]
+    target = fem_simulator(probe)(youngs, np.full(mesh.n_tets, probe.poisson_ratio))[0][:n_outer]
     return FabricationInput(mesh=mesh, youngs_modulus=youngs, tet_kind=kind, tet_group=group,
                             chamber_faces=(chamber,), outer_faces=outer, pressures=pressures, targets=(target,),
                             target_names=("inflate",), chamber_names=("chamber",), name="synthetic cylinder")
@@ -77,7 +77,7 @@ def write_synthetic_bundle(directory, design: FabricationInput, hausdorff: float
     arrays = {
         "vertices": mesh.vertices, "tets": mesh.tets, "region": mesh.region,
         "youngs_modulus": design.youngs_modulus, "poisson_ratio": np.array(design.poisson_ratio),
-        "lame": np.array(design.lame), "outer_faces": design.outer_faces, "n_outer": np.array(n_outer),
+        "lame": np.array(design.lame), "element": np.array(design.element), "outer_faces": design.outer_faces, "n_outer": np.array(n_outer),
         "fixed": np.zeros(mesh.n_vertices, dtype=bool), "tet_kind": design.tet_kind, "tet_group": design.tet_group,
         "n_chambers": np.array(len(design.chamber_faces)), "pressures": np.array(design.pressures),
     }

@@ -13,24 +13,43 @@ from pneu_ros.fem import (ElasticModel, EquilibriumSolver, FemParams, chamber_vo
 from pneu_ros.mesh import TetMesh, sphere_surface, tetrahedralize
 
 
-def test_thick_walled_sphere_matches_the_radial_reference() -> None:
+@pytest.fixture(scope="module")
+def thick_sphere() -> tuple[TetMesh, np.ndarray]:
     # About 20k tets: a 10 mm ball with a 7.5 mm cavity, both icospheres of subdivision 4.
-    inner, outer, youngs, nu = 7.5e-3, 10e-3, 1.0e5, 0.3
-    pressure = 0.05 * youngs
-    outer_v, outer_f = sphere_surface(outer, 4)
-    inner_v, inner_f = sphere_surface(inner, 4)
+    outer_v, outer_f = sphere_surface(10e-3, 4)
+    inner_v, inner_f = sphere_surface(7.5e-3, 4)
     mesh = tetrahedralize(outer_v, outer_f, holes=[(inner_v, inner_f)])
     assert 18_000 <= mesh.n_tets <= 26_000
-    chamber = inner_f + len(outer_v)
-    result = solve_equilibrium(ElasticModel(mesh, youngs, nu), [chamber], [pressure])
+    return mesh, inner_f + len(outer_v)
+
+
+def _sphere_error(thick_sphere: tuple[TetMesh, np.ndarray], nu: float, element: str) -> float:
+    """Relative error of the FEM cavity's volume change against the radial 1-D reference."""
+    mesh, chamber = thick_sphere
+    inner, outer, youngs = 7.5e-3, 10e-3, 1.0e5
+    pressure = 0.05 * youngs
+    result = solve_equilibrium(ElasticModel(mesh, youngs, nu, element=element), [chamber], [pressure])
     assert result.converged
     rest_volume = chamber_volume(mesh.vertices, chamber)
     mu, lam = lame_parameters(youngs, nu, "paper")
     deformed_radius = inflate_sphere(inner, outer, pressure, float(mu), float(lam))
     reference_change = (deformed_radius**3 - inner**3) / inner**3  # relative: removes faceting
-    fem_change = (result.chamber_volumes[0] - rest_volume) / rest_volume
     assert reference_change > 0.2  # well into the nonlinear range
-    assert fem_change == pytest.approx(reference_change, rel=0.03)
+    fem_change = (result.chamber_volumes[0] - rest_volume) / rest_volume
+    return (fem_change - reference_change) / reference_change
+
+
+@pytest.mark.parametrize("nu", [0.3, 0.45, 0.49])
+def test_thick_walled_sphere_matches_the_radial_reference(thick_sphere: tuple[TetMesh, np.ndarray],
+                                                          nu: float) -> None:
+    # The default (nodal-pressure) element at every palette-like ν: measured -1.7 %, -2.1 %,
+    # -2.8 % at 23.5k tets; the residual is the linear tet's deviatoric discretization error.
+    assert abs(_sphere_error(thick_sphere, nu, "nodal_pressure")) < 0.03
+
+
+def test_the_linear_tet_locks_at_the_palettes_poisson_ratio(thick_sphere: tuple[TetMesh, np.ndarray]) -> None:
+    # Why the default changed: on the same mesh the paper's linear tet inflates 12 % too little at ν 0.49.
+    assert _sphere_error(thick_sphere, 0.49, "linear") < -0.08
 
 
 def test_radial_reference_reduces_to_lame_for_small_pressure() -> None:
