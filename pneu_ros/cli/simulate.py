@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import dataclasses
 import json
 import operator
 import time
@@ -42,6 +43,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
                    help="Young's modulus, Pa (default 5e5)")
     p.add_argument("--nu", type=float, default=None, dest="poisson_ratio", metavar="V",
                    help="Poisson's ratio in (-1, 0.5) (default: fem.poisson_ratio of design.yaml)")
+    p.add_argument("--element", default=None, choices=("nodal_pressure", "nodal_pressure_star", "linear"),
+                   help="tet element (default: fem.element of design.yaml, nodal_pressure; linear is the paper's)")
     p.add_argument("--units", default="mm", choices=("mm", "m"), help="length unit of files and --fix (default mm)")
     p.add_argument("--max-volume", type=float, default=None, metavar="V",
                    help="TetGen maximum tet volume, in --units cubed (surface input only)")
@@ -181,6 +184,8 @@ def run(args: argparse.Namespace) -> int:
 
     scale = length_scale(args.units)
     params = FemParams.from_config(load_design_config().get("fem"))
+    if args.element is not None:
+        params = dataclasses.replace(params, element=args.element)
     nu = params.poisson_ratio if args.poisson_ratio is None else args.poisson_ratio
     if not args.youngs_modulus > 0 or not np.isfinite(args.youngs_modulus):
         raise InputError(f"--E: must be > 0 Pa, got {args.youngs_modulus}")

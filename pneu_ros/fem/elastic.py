@@ -15,24 +15,30 @@ Two elements share every kernel (``element=``):
 * ``"linear"`` (the paper's): :math:`E = \sum_t \Psi_t\,\operatorname{vol}(t)` with one F per tet.
   At ν near 0.5 it locks: one volume constraint per tet is more constraints than a tet mesh
   has dofs (about 5.5 tets per vertex against 3 dofs), so it predicts too little inflation.
-* ``"nodal_pressure"`` (default): the average-nodal-pressure tet of Bonet & Burton (1998) in
-  the energy form of a lumped P1 pressure field. The deviatoric part
-  :math:`\frac\mu2(\operatorname{tr}C-3)-\mu\log J` stays per tet; the volumetric part
-  :math:`\frac\lambda2\log^2 J` is replaced by one term per vertex a,
+* ``"nodal_pressure"`` (default) and ``"nodal_pressure_star"``: the average-nodal-pressure tet
+  of Bonet & Burton (1998) in the energy form of a lumped P1 pressure field. The deviatoric
+  part :math:`\frac\mu2(\operatorname{tr}C-3)-\mu\log J` stays per tet; the volumetric part
+  :math:`\frac\lambda2\log^2 J` is replaced by one term per patch a of tets,
 
   .. math::
-      U = \sum_a \frac{s_a^2}{2 c_a},\qquad s_a = \sum_{t \ni a} w_t \log J_t,\qquad
-      c_a = \sum_{t \ni a} \frac{w_t}{\lambda_t},\qquad w_t = \operatorname{vol}(t)/4,
+      U = \sum_a \frac{s_a^2}{2 c_a},\qquad s_a = \sum_{t \in a} w_{ta} \log J_t,\qquad
+      c_a = \sum_{t \in a} \frac{w_{ta}}{\lambda_t},
 
-  which is what eliminating a continuous, linear pressure field with a lumped mass matrix
-  leaves (:math:`p_a = s_a/c_a` is the nodal pressure; across a material interface the
-  compliances :math:`1/\lambda` add, so a stiff tet does not stiffen its soft neighbours'
-  volume). One volume constraint per vertex leaves the mesh free of locking. With every tet
-  its own patch the same formulas give the linear element back.
+  which is what eliminating a pressure field with a lumped mass matrix leaves (:math:`p_a =
+  s_a/c_a` is the patch's pressure; across a material interface the compliances
+  :math:`1/\lambda` add, so a stiff tet does not stiffen its soft neighbours' volume). With
+  about one patch per vertex the mesh has far fewer volume constraints than dofs, so it does
+  not lock. ``"nodal_pressure_star"`` takes every vertex's star as its patch (w = vol/4, the
+  original); ``"nodal_pressure"`` gives each tet to one corner (a partition, w = vol), whose
+  patches couple fewer vertices: about 1.2x the linear tet's solve time instead of 3-5x, for
+  a somewhat larger error (docs/fem.md has both). A share ``stabilization`` (α, 2 %) of λ
+  stays per tet: without it tets may change volume against their neighbours at no cost,
+  which is unstable under hydrostatic tension above μ. With every tet its own patch and
+  α = 0 the formulas give the linear element back.
 
 First Piola stress, with :math:`H = F^{-T}`: :math:`P = \mu (F - H) + \pi\, H`, where
-:math:`\pi = \lambda\log J` (linear) or :math:`\pi = \bar p_t`, the mean nodal pressure of the
-tet's corners (nodal pressure). Element quantities use shape-function gradients :math:`g_a`
+:math:`\pi = \lambda\log J` (linear) or :math:`\pi = \sum_a w_{ta} p_a / \operatorname{vol}(t)
++ \alpha\lambda\log J` (nodal pressure). Element quantities use shape-function gradients :math:`g_a`
 (rows of :math:`D_m^{-1}`, :math:`g_0 = -\sum g_a`) so that :math:`F = \sum_a x_a g_a^T`. With
 :math:`q_a = H g_a = \partial\log J/\partial x_a`, the 12x12 element Hessian is
 
@@ -40,9 +46,9 @@ tet's corners (nodal pressure). Element quantities use shape-function gradients 
     K_{ai,bk} = \operatorname{vol}\,[\mu\,(g_a\cdot g_b)\,\delta_{ik} + (\mu - \pi)\, q_{bi} q_{ak}
                + \lambda\, q_{ai} q_{bk}],
 
-where the nodal-pressure element drops the last term and adds
-:math:`\sum_a c_a^{-1} \nabla s_a \nabla s_a^T` instead: it couples every two vertices of a
-vertex's star, so its Hessian pattern is the two-ring of the mesh. Derivatives with respect
+where the nodal-pressure element keeps α of the last term and adds
+:math:`\sum_a c_a^{-1} \nabla s_a \nabla s_a^T`: it couples every two vertices of a patch (for
+star patches, the mesh's two-ring). Derivatives with respect
 to each tet's E and ν (for the optimizer's implicit Jacobian) go through μ and λ, in which
 the energy is linear (μ) or a closed form (λ): exact, not finite differences.
 """
@@ -67,7 +73,7 @@ _ALL_PAIRS = (np.repeat(np.arange(4), 4), np.tile(np.arange(4), 4))
 # Tets per chunk of the Hessian kernel: its temporaries (pairs x 9 x chunk doubles) stay in cache.
 HESSIAN_CHUNK = 2048
 LAME_OPTIONS = ("paper", "standard")
-ELEMENTS = ("nodal_pressure", "linear")
+ELEMENTS = ("nodal_pressure", "nodal_pressure_star", "linear")
 # Share α of λ the nodal-pressure element keeps per tet (see the module docstring).
 NODAL_STABILIZATION = 0.02
 
@@ -124,34 +130,67 @@ def _cofactor(f: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 
+def _partition_tets(tets: NDArray[np.int64], n_vertices: int, rest_volumes: NDArray[np.float64]) -> NDArray[np.int64]:
+    """Owner vertex of each tet: tets in mesh order join the corner whose patch holds the least
+    volume so far (ties: the lowest vertex), which gives compact patches of similar size."""
+    owned = np.zeros(n_vertices)
+    owner = np.empty(len(tets), dtype=np.int64)
+    for e, corners in enumerate(tets.tolist()):
+        best = min(corners, key=lambda v: (owned[v], v))
+        owner[e] = best
+        owned[best] += rest_volumes[e]
+    return owner
+
+
 class NodalCoupling:
     """Index structures of the nodal-pressure element for one tet mesh, built once and shared.
 
+    A patch is a set of tets sharing one volume term. ``patches="vertex"`` (Bonet & Burton) has
+    one patch per vertex, its star, each tet in four patches with weight vol/4;
+    ``patches="partition"`` gives each tet to one of its corners (the one whose patch is
+    smallest so far), so patches do not overlap and each couples fewer vertices.
+
     Attributes:
-        weights: ``(m,)`` m^3, w_t = vol(t)/4, each tet's share of each corner's patch.
-        ring_a, ring_b: ``(R,) int64`` the vertex pairs (a, b) that share a tet, sorted by a
-            then b (a's one-ring, a itself included).
-        ring_of_pair: ``(m, 16) int64`` ring entry of each tet's corner pair (a, b), C order.
-        ring_ptr: ``(n+1,)`` start of each vertex's ring entries.
+        member_tet, member_patch, member_weight: ``(M,)`` each tet-in-patch membership and
+            its weight w (m^3).
+        n_patches: number of patches (one per vertex; a vertex may own none).
+        ring_a, ring_b: ``(R,) int64`` the (patch, vertex) pairs where a patch's tets touch a
+            vertex, sorted by patch then vertex.
+        ring_of_member: ``(M, 4) int64`` ring entry of each membership's four corners.
+        ring_ptr: ``(n_patches+1,)`` start of each patch's ring entries.
     """
 
-    def __init__(self, tets: NDArray[np.int64], n_vertices: int, rest_volumes: NDArray[np.float64]) -> None:
+    def __init__(self, tets: NDArray[np.int64], n_vertices: int, rest_volumes: NDArray[np.float64],
+                 patches: str = "vertex") -> None:
         n = int(n_vertices)
+        m = len(tets)
         self.n_vertices = n
+        self.n_patches = n
         self.tets = tets
-        self.weights = rest_volumes / 4.0
-        keys = tets[:, _ALL_PAIRS[0]] * n + tets[:, _ALL_PAIRS[1]]
+        if patches == "vertex":
+            self.member_tet = np.repeat(np.arange(m), 4)
+            self.member_patch = tets.ravel().copy()
+            self.member_weight = np.repeat(rest_volumes / 4.0, 4)
+        elif patches == "partition":
+            self.member_tet = np.arange(m)
+            self.member_patch = _partition_tets(tets, n, rest_volumes)
+            self.member_weight = rest_volumes.copy()
+        else:
+            raise InputError(f"nodal patches: {patches!r} is not one of vertex, partition")
+        self.patches = patches
+        corners = tets[self.member_tet]  # (M, 4)
+        keys = self.member_patch[:, None] * n + corners
         ring_keys, inverse = np.unique(keys, return_inverse=True)
-        self.ring_of_pair = inverse.reshape(len(tets), 16)
+        self.ring_of_member = inverse.reshape(len(self.member_tet), 4)
         self.ring_a = ring_keys // n
         self.ring_b = ring_keys % n
-        self.ring_ptr = np.concatenate([[0], np.cumsum(np.bincount(self.ring_a, minlength=n))])
+        self.ring_ptr = np.concatenate([[0], np.cumsum(np.bincount(self.ring_a, minlength=self.n_patches))])
         self._stars: dict[bool, tuple[NDArray[np.int64], ...]] = {}
 
     def star_pairs(self, upper: bool) -> tuple[NDArray[np.int64], ...]:
         """``(node_pairs (P, 2), first (T,), second (T,), patch (T,), pair (T,))``.
 
-        Every two ring entries (a, b), (a, c) of one vertex a give a star entry: its Hessian
+        Every two ring entries (a, b), (a, c) of one patch a give a star entry: its Hessian
         block (b, c) gets ``u_ab u_ac^T / c_a``. ``node_pairs`` are the distinct (b, c), with
         b <= c when ``upper``; ``pair`` maps each star entry to its row of ``node_pairs``.
         """
@@ -159,7 +198,7 @@ class NodalCoupling:
             n = self.n_vertices
             length = np.diff(self.ring_ptr)
             count = length**2
-            patch = np.repeat(np.arange(n), count)
+            patch = np.repeat(np.arange(self.n_patches), count)
             local = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
             row_length = length[patch]
             i, j = local // row_length, local % row_length
@@ -213,7 +252,7 @@ class ElasticModel:
         self.element = element
         if not 0.0 <= stabilization < 1.0:
             raise InputError(f"fem.nodal_stabilization: must lie in [0, 1), got {stabilization}")
-        self.stabilization = stabilization if element == "nodal_pressure" else 0.0
+        self.stabilization = stabilization if element != "linear" else 0.0
         m = mesh.n_tets
         rest = mesh.vertices[mesh.tets]
         dm = np.stack([rest[:, 1] - rest[:, 0], rest[:, 2] - rest[:, 0], rest[:, 3] - rest[:, 0]], axis=2)
@@ -227,8 +266,8 @@ class ElasticModel:
         self._gg_soa = np.ascontiguousarray(self._gg.transpose(1, 2, 0))  # (4, 4, m)
         self._pattern: SparsePattern | None = None
         self._buffers: dict[tuple[int, ...], NDArray[np.float64]] = {}
-        self.coupling = (NodalCoupling(mesh.tets, mesh.n_vertices, self.rest_volumes)
-                         if element == "nodal_pressure" else None)
+        self.coupling = (None if element == "linear" else NodalCoupling(
+            mesh.tets, mesh.n_vertices, self.rest_volumes, "vertex" if element == "nodal_pressure_star" else "partition"))
         self._set_material(youngs_modulus, poisson_ratio)
 
     # --- material -------------------------------------------------------------------------
@@ -318,17 +357,17 @@ class ElasticModel:
             result.energy = deviatoric + vol * 0.5 * self.lam * log_j**2
             result.volumetric = self.lam * log_j
         else:
-            tets = self.mesh.tets
-            n = self.mesh.n_vertices
-            w = self.coupling.weights
-            s = np.bincount(tets.ravel(), weights=np.repeat(w * log_j, 4), minlength=n)
-            c = np.bincount(tets.ravel(), weights=np.repeat(w / self._lam_nodal, 4), minlength=n)
+            coupling = self.coupling
+            m = self.mesh.n_tets
+            tet, patch, w = coupling.member_tet, coupling.member_patch, coupling.member_weight
+            s = np.bincount(patch, weights=w * log_j[tet], minlength=coupling.n_patches)
+            c = np.bincount(patch, weights=w / self._lam_nodal[tet], minlength=coupling.n_patches)
             c_safe = np.where(c > 0, c, 1.0)
             p = s / c_safe
-            # Each vertex's s²/2c is shared among its tets by their compliance w/λ.
-            share = (0.5 * p * p)[tets].sum(axis=1) * (w / self._lam_nodal)
+            # Each patch's s²/2c is shared among its tets by their compliance w/λ.
+            share = np.bincount(tet, weights=0.5 * p[patch] ** 2 * w / self._lam_nodal[tet], minlength=m)
             result.energy = deviatoric + share + vol * 0.5 * self._lam_element * log_j**2
-            result.volumetric = p[tets].mean(axis=1) + self._lam_element * log_j
+            result.volumetric = np.bincount(tet, weights=w * p[patch], minlength=m) / vol + self._lam_element * log_j
             result.nodal_pressure = p
             result.compliance = c_safe
         result.energy[bad] = np.inf
@@ -375,9 +414,10 @@ class ElasticModel:
         """``u (R, 3)`` m^2: u_ab = ∂s_a/∂x_b = Σ_{t ∋ a, b} w_t ∂ log J_t/∂x_b, per ring entry (a, b)."""
         assert self.coupling is not None
         q = self._log_j_gradients(ev)
-        weighted = self.coupling.weights[:, None, None] * q[:, _ALL_PAIRS[1]]  # (m, 16, 3)
-        ring = self.coupling.ring_of_pair.ravel()
-        n_ring = len(self.coupling.ring_a)
+        coupling = self.coupling
+        weighted = coupling.member_weight[:, None, None] * q[coupling.member_tet]  # (M, 4, 3)
+        ring = coupling.ring_of_member.ravel()
+        n_ring = len(coupling.ring_a)
         return np.stack([np.bincount(ring, weights=weighted[:, :, i].ravel(), minlength=n_ring)
                          for i in range(3)], axis=1)
 
@@ -538,14 +578,14 @@ class ElasticModel:
             # ∂p_a/∂λ_t = p_a w_t / (c_a λ_t²); the force Σ_a p_a ∇s_a changes along ∇s_a.
             assert ev.nodal_pressure is not None and ev.compliance is not None
             p, c = ev.nodal_pressure, ev.compliance
-            w = self.coupling.weights
-            tets = self.mesh.tets
+            coupling = self.coupling
+            tet, patch, w = coupling.member_tet, coupling.member_patch, coupling.member_weight
             lam_nodal = self._lam_nodal
-            energy_lambda = ((1.0 - alpha) * (0.5 * p * p)[tets].sum(axis=1) * w / lam_nodal**2
+            energy_lambda = ((1.0 - alpha) * np.bincount(tet, weights=0.5 * p[patch] ** 2 * w / lam_nodal[tet] ** 2,
+                                                         minlength=m)
                              + alpha * vol * 0.5 * log_j**2)
-            n = self.mesh.n_vertices
-            incidence = sp.csr_matrix((np.repeat((1.0 - alpha) * w / lam_nodal**2, 4),
-                                       (tets.ravel(), np.repeat(np.arange(m), 4))), shape=(n, m))
+            incidence = sp.csr_matrix(((1.0 - alpha) * w / lam_nodal[tet] ** 2, (patch, tet)),
+                                      shape=(coupling.n_patches, m))
             per_vertex = sp.diags(p / c) @ incidence @ d_lambda  # (n, G)
             force = force + self._star_gradients(ev) @ per_vertex
             if alpha:
@@ -563,13 +603,13 @@ class ElasticModel:
         return sp.csc_matrix((data.ravel(), rows.ravel(), np.arange(0, 12 * m + 1, 12)), shape=(self.n_dofs, m))
 
     def _star_gradients(self, ev: _Evaluation) -> sp.csc_matrix:
-        """``(3n, n)`` CSC, m^2: column a is ∇s_a (nonzero on a's one-ring)."""
+        """``(3n, patches)`` CSC, m^2: column a is ∇s_a (nonzero on the vertices of patch a's tets)."""
         assert self.coupling is not None
         u = self._ring_vectors(ev)
         coupling = self.coupling
         rows = (3 * coupling.ring_b[:, None] + np.arange(3)).ravel()
         indptr = 3 * coupling.ring_ptr
-        return sp.csc_matrix((u.ravel(), rows, indptr), shape=(self.n_dofs, self.mesh.n_vertices))
+        return sp.csc_matrix((u.ravel(), rows, indptr), shape=(self.n_dofs, coupling.n_patches))
 
     def _refuse_inverted(self, bad: NDArray[np.bool_]) -> None:
         if bad.any():

@@ -59,7 +59,7 @@ def test_gradient_and_hessian_match_finite_differences(ball: TetMesh, lame: str,
 def test_the_nodal_pressure_hessian_couples_each_vertex_star(ball: TetMesh) -> None:
     # Two vertices that share no tet but share a neighbour are coupled (two-ring); the linear
     # element couples only vertices of one tet.
-    nodal = ElasticModel(ball, 1e6, 0.49).hessian(random_deformation(ball, 0.05))
+    nodal = ElasticModel(ball, 1e6, 0.49, element="nodal_pressure_star").hessian(random_deformation(ball, 0.05))
     linear = ElasticModel(ball, 1e6, 0.49, element="linear").hessian(random_deformation(ball, 0.05))
     assert linear.nnz < nodal.nnz
     one_ring = sp.csr_matrix((np.ones(16 * ball.n_tets), (np.repeat(ball.tets, 4, axis=1).ravel(),
