@@ -43,6 +43,28 @@ def test_material_map_sets_group_tets_only() -> None:
         mat.tet_modulus(np.zeros(3))
 
 
+@pytest.mark.parametrize("law", ["linear", "log-linear"])
+def test_poisson_ratio_follows_the_modulus_between_the_two_ends(law: str) -> None:
+    base = np.array([1e6, 2.5e9, 1e6, 1e6])
+    group = np.array([-1, -1, 0, 1])
+    mat = MaterialMap(base, group, 2, 1e6, 2.5e9, law, soft_poisson=0.49, stiff_poisson=0.40)
+    t = np.array([-2.0, 1.5])
+    nu = mat.tet_poisson(t)
+    assert nu[0] == pytest.approx(0.49) and nu[1] == pytest.approx(0.40)  # the base materials
+    e = mat.tet_modulus(t)
+    np.testing.assert_allclose(nu[2:], 0.49 - 0.09 * (e[2:] - 1e6) / (2.5e9 - 1e6))
+    d_modulus, d_poisson = mat.tet_derivatives(t)
+    h = 1e-6
+    for g in range(2):
+        step = np.zeros(2)
+        step[g] = h
+        np.testing.assert_allclose(d_modulus[:, g].toarray().ravel(),
+                                   (mat.tet_modulus(t + step) - mat.tet_modulus(t - step)) / (2 * h), rtol=1e-6)
+        np.testing.assert_allclose(d_poisson[:, g].toarray().ravel(),
+                                   (mat.tet_poisson(t + step) - mat.tet_poisson(t - step)) / (2 * h),
+                                   rtol=1e-6, atol=1e-12)
+
+
 def test_kmeans_is_seeded_and_uses_every_label() -> None:
     points = np.random.default_rng(0).random((400, 3))
     a = kmeans_groups(points, 25, seed=3)

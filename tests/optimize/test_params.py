@@ -24,7 +24,9 @@ def test_paper_values_are_the_defaults() -> None:
     ("max_pressure", -1.0, "max_pressure"),
     ("initial_beta", 1.0, "initial_beta"),
     ("max_iterations", 0, "max_iterations"),
-    ("poisson_ratio", 0.5, "poisson_ratio"),
+    ("poisson_ratio_soft", 0.5, "poisson_ratio_soft"),
+    ("poisson_ratio_stiff", -1.0, "poisson_ratio_stiff"),
+    ("poisson_ratio", 0.45, "unknown key"),  # one ν for everything is gone: set both instead
 ])
 def test_bad_values_are_refused(key: str, value: object, message: str) -> None:
     with pytest.raises(InputError, match=message):
