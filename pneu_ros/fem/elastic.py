@@ -513,6 +513,10 @@ class ElasticModel:
         """
         ev = self._evaluate(x, True)
         self._refuse_inverted(ev.bad)
+        return self._blocks(ev, pairs, upper, projection, reuse_buffer)
+
+    def _blocks(self, ev: _Evaluation, pairs: Sequence[tuple[NDArray[np.int64], NDArray[np.int64]]], upper: bool,
+                projection: Projection, reuse_buffer: bool) -> list[NDArray[np.float64]]:
         blocks = [self._element_blocks(ev, projection, pairs[0], reuse_buffer)]
         if self.coupling is not None:
             blocks.append(self._star_blocks(ev, upper))
@@ -528,7 +532,9 @@ class ElasticModel:
         """``(E_elas, gradient (3n,), Hessian CSR)``."""
         ev = self._evaluate(x, True)
         self._refuse_inverted(ev.bad)
-        return float(ev.energy.sum()), self._scatter_gradient(self._local_gradient(ev)), self.hessian(x, projection)
+        pattern = self.pattern
+        hessian = pattern.matrix(pattern.assemble(self._blocks(ev, pattern.pairs, False, projection, True)))
+        return float(ev.energy.sum()), self._scatter_gradient(self._local_gradient(ev)), hessian
 
     def material_derivatives(self, x: ArrayLike, d_modulus: sp.spmatrix | None,
                              d_poisson: sp.spmatrix | None = None
