@@ -213,49 +213,6 @@ def sphere_accuracy(subdivisions: int = 4, max_volume: float = 3.5e-8) -> None:
         print(f"| {nu} | {' | '.join(cells)} |")
 
 
-def bending_convergence(edges: tuple[float, ...] = (0.002, 0.0015, 0.0011)) -> None:
-    """A rod bent by one off-axis chamber (a bending actuator), per element and mesh size.
-
-    Rod R 8 mm, 40 mm long, bottom cap fixed; chamber R 3 mm, 30 mm long, 2.5 mm off the axis;
-    E 0.6 MPa, ν 0.49, 40 kPa gauge. The figure is the top cap's sideways displacement; the
-    reference is the Richardson extrapolation of the three results (the
-    observed order p from the three, h -> 0) of the star-patch element.
-    """
-    from pneu_ros.fem import solve_equilibrium
-
-    youngs, nu, pressure = 0.6e6, 0.49, 40e3
-    rows = []
-    for edge in edges:
-        outer_v, outer_f = cylinder_surface(0.008, 0.040, edge)
-        inner_v, inner_f = cylinder_surface(0.003, 0.030, edge, center=(0.0025, 0.0, 0.0))
-        mesh = tetrahedralize(outer_v, outer_f, holes=[(inner_v, inner_f)], max_edge_length=1.5 * edge)
-        chamber = inner_f + len(outer_v)
-        fixed = mesh.vertices[:, 2] <= mesh.vertices[:, 2].min() + 1e-9
-        top = np.flatnonzero(mesh.vertices[:len(outer_v), 2] >= mesh.vertices[:, 2].max() - 1e-9)
-        results = []
-        for element in ELEMENTS:
-            start = time.perf_counter()
-            result = solve_equilibrium(ElasticModel(mesh, youngs, nu, element=element), [chamber], [pressure],
-                                       fixed=fixed)
-            shift = float(np.mean(result.x[top, 0] - mesh.vertices[top, 0]))
-            results.append((shift, time.perf_counter() - start, result.converged))
-        rows.append((edge, mesh.n_tets, results))
-    # Richardson extrapolation of the star-patch element (the most accurate) over the three meshes.
-    coarse, middle, fine = (r[2][-1][0] for r in rows[-3:])
-    ratio = edges[-3] / edges[-2]
-    order = np.log(abs((coarse - middle) / (middle - fine))) / np.log(ratio)
-    reference = fine + (fine - middle) / (ratio ** order - 1.0)
-    print(f"\nBending rod (R 8 mm, 40 mm, one R 3 mm chamber 2.5 mm off axis, E {youngs:g} Pa, ν {nu}, "
-          f"{pressure:g} Pa): top cap's sideways displacement, mm (solve s), and its error against the "
-          f"extrapolated {ELEMENTS[-1]} value {reference * 1e3:.3f} mm (observed order {order:.2f})\n")
-    print("| surface edge (mm) | tets | " + " | ".join(ELEMENTS) + " |")
-    print("|---|---|---|---|---|")
-    for edge, tets, results in rows:
-        cells = [f"{shift * 1e3:.3f} ({100 * (shift - reference) / reference:+.1f} %, {seconds:.1f} s)"
-                 f"{'' if converged else ' not converged'}" for shift, seconds, converged in results]
-        print(f"| {edge * 1e3:g} | {tets} | " + " | ".join(cells) + " |")
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="skip the scikit-fem peer on the 63k mesh")
@@ -285,7 +242,6 @@ def main() -> None:
                   f"| {result.newton_iterations}{'' if result.converged else ' (not converged)'} | {peer_cells} "
                   f"| {throughput[0]:,.0f} / {throughput[1]:,.0f} |")
     sphere_accuracy()
-    bending_convergence()
     print(f"\nLoad average at the end: {os.getloadavg()[0]:.1f}")
 
 
