@@ -236,7 +236,9 @@ class ElasticModel:
         youngs_modulus: E, Pa, scalar or ``(m,)``; must be > 0.
         poisson_ratio: ν, scalar or ``(m,)``, in (-1, 0.5).
         lame: ``"paper"`` (λ = E/(3(1-2ν)), eq. 1) or ``"standard"``.
-        element: ``"nodal_pressure"`` (locking-free, default) or ``"linear"`` (the paper's).
+        element: ``"nodal_pressure"`` (locking-free, partition patches, default),
+            ``"nodal_pressure_star"`` (star patches) or ``"linear"`` (the paper's).
+        stabilization: share α of λ the nodal-pressure elements keep per tet, in [0, 1).
 
     Positions ``x`` are accepted as ``(n, 3)`` or ``(3n,)``, in m. Gradients are ``(3n,)``
     in N (J/m) with dof order ``3*vertex + axis``; Hessians are ``(3n, 3n)`` CSR in N/m.
@@ -251,7 +253,7 @@ class ElasticModel:
         self.lame = lame
         self.element = element
         if not 0.0 <= stabilization < 1.0:
-            raise InputError(f"fem.nodal_stabilization: must lie in [0, 1), got {stabilization}")
+            raise InputError(f"stabilization: must lie in [0, 1), got {stabilization}")
         self.stabilization = stabilization if element != "linear" else 0.0
         m = mesh.n_tets
         rest = mesh.vertices[mesh.tets]
@@ -312,7 +314,7 @@ class ElasticModel:
     def coupling_sets(self, upper: bool) -> tuple[list[NDArray[np.int64]], list[tuple[NDArray[np.int64], NDArray[np.int64]] | None]]:
         """Element sets and explicit local pairs of the Hessian's pattern (see :class:`SparsePattern`).
 
-        The tets, and for the nodal-pressure element the vertex pairs of every star (one
+        The tets, and for the nodal-pressure elements the vertex pairs of every patch (one
         block each; b <= c when ``upper``). :meth:`hessian_blocks` fills them in this order.
         """
         if self.coupling is None:
@@ -571,13 +573,14 @@ class ElasticModel:
         assert h is not None
         g = self.shape_gradients
         # μ: linear in each tet's μ; per unit μ the energy density is ½(tr C - 3) - log J.
+        q = self._log_j_gradients(ev)  # (m, 4, 3): H g_a
         energy_mu = vol * (0.5 * (np.einsum("tij,tij->t", f, f) - 3.0) - log_j)
         force_mu = self._per_tet_columns(vol[:, None, None] * np.matmul(g, (f - h).transpose(0, 2, 1)))
         force = force_mu @ d_mu
         energy = energy_mu @ d_mu
         if self.coupling is None:
             energy_lambda = vol * 0.5 * log_j**2
-            force = force + self._per_tet_columns((vol * log_j)[:, None, None] * np.matmul(g, h.transpose(0, 2, 1))) @ d_lambda
+            force = force + self._per_tet_columns((vol * log_j)[:, None, None] * q) @ d_lambda
         else:
             alpha = self.stabilization
             # ∂c_a/∂λ_t = -w_t/λ_t² for each corner a, so ∂(s²/2c)/∂λ_t = p_a² w_t / (2 λ_t²) and
@@ -596,7 +599,7 @@ class ElasticModel:
             force = force + self._star_gradients(ev) @ per_vertex
             if alpha:
                 force = force + self._per_tet_columns(
-                    (alpha * vol * log_j)[:, None, None] * np.matmul(g, h.transpose(0, 2, 1))) @ d_lambda
+                    (alpha * vol * log_j)[:, None, None] * q) @ d_lambda
         energy = energy + energy_lambda @ d_lambda
         return sp.csc_matrix(force), np.asarray(energy).ravel()
 
