@@ -52,20 +52,22 @@ def run(args: argparse.Namespace) -> int:
 
     from ..atomic import atomic_directory
     from ..config import build_params, load_design_config
+    import sys
+
     from ..design.chambers import ChamberParams, build_chamber_layout, validate_inputs
-    from ..mesh import read_surface
+    from ..design.pipeline import read_design_inputs
+    from ..errors import InputError
 
     config = load_design_config(args.config, args.set)
     params = build_params(ChamberParams, config.get("chambers"), "chambers")
-    rest, faces = read_surface(args.rest, units=args.units)
-    targets, target_faces, names = [], [], []
-    for path in args.targets:
-        v, f = read_surface(path, units=args.units)
-        targets.append(v)
-        target_faces.append(f)
-        stem = Path(path).stem
-        names.append(stem[len("target_"):] if stem.startswith("target_") and len(stem) > 7 else stem)
-    validate_inputs(rest, faces, targets, rest_name=args.rest, target_names=args.targets, target_faces=target_faces)
+    cleaned: list[str] = []
+    rest, faces, targets, names = read_design_inputs(args.rest, args.targets, units=args.units, log=cleaned.append)
+    for line in cleaned if not args.quiet else ():
+        print(f"pneu chambers: {line}", file=sys.stderr)
+    validate_inputs(rest, faces, targets, rest_name=args.rest, target_names=args.targets)
+    if args.fixed_indices and cleaned:
+        raise InputError(f"--fixed-indices: {args.rest} was cleaned on reading ({cleaned[0].split(': ', 1)[-1]}), "
+                         "so indices into the file no longer apply; weld the file first")
     fixed = _read_indices(args.fixed_indices, len(rest)) if args.fixed_indices else None
     layout = build_chamber_layout(rest, faces, targets, params=params, fixed=fixed, target_names=names,
                                   quiet=args.quiet)

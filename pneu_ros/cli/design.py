@@ -41,16 +41,17 @@ def run(args: argparse.Namespace) -> int:
     from ..units import length_scale
 
     config = load_design_config(args.config, args.overrides)
-    rest_v, rest_f, targets, names = read_design_inputs(args.rest, args.targets, units=args.units)
+
+    def say(line: str) -> None:
+        if not args.quiet:
+            print(f"pneu design: {line}", file=sys.stderr)
+
+    rest_v, rest_f, targets, names = read_design_inputs(args.rest, args.targets, units=args.units, log=say)
     max_volume = None
     if args.max_volume is not None:
         if not args.max_volume > 0:
             raise InputError(f"--max-volume: must be > 0, got {args.max_volume}")
         max_volume = args.max_volume * length_scale(args.units) ** 3
-
-    def say(line: str) -> None:
-        if not args.quiet:
-            print(f"pneu design: {line}", file=sys.stderr)
 
     content = run_design_pipeline(rest_v, rest_f, targets, names, args.output, config, max_volume=max_volume,
                                   mode=args.mode, quiet=args.quiet, log=say)

@@ -299,9 +299,10 @@ def validate_inputs(rest_vertices: NDArray[np.float64], faces: NDArray[np.int64]
     Raises:
         InputError: no target; a target with another vertex count or other faces (naming the
             target and the first mismatch); a surface that is not watertight, consistently
-            oriented, free of degenerate faces, or finite.
+            oriented, free of degenerate faces, or finite, or that intersects itself (naming
+            where).
     """
-    from ..mesh.validate import validate_surface
+    from ..mesh.validate import check_no_self_intersection, validate_surface
 
     names = list(target_names) if target_names is not None else [f"target {k}" for k in range(len(targets))]
     if len(targets) < 1:
@@ -323,6 +324,10 @@ def validate_inputs(rest_vertices: NDArray[np.float64], faces: NDArray[np.int64]
                 raise InputError(f"{name}: face {i} is {other[i].tolist()} but {rest_name} has {faces[i].tolist()} "
                                  f"(targets must share the rest mesh's connectivity)")
         validate_surface(target, faces, name)
+    # A surface that crosses itself has no inside; a target that does cannot be reached.
+    check_no_self_intersection(rest, faces, rest_name)
+    for target, name in zip(targets, names):
+        check_no_self_intersection(np.asarray(target), faces, name)
 
 
 def anchored_vertices(rest_vertices: NDArray[np.float64], targets: tuple[NDArray[np.float64], ...],
@@ -633,7 +638,9 @@ def build_chamber_layout(rest_vertices: NDArray[np.float64], faces: NDArray[np.i
     anchored = anchored_vertices(rest, targets, params.anchor_tolerance, fixed)
     violated_share = check_strain_directions(rest, targets, faces, params)
     lap("validate")
-    tet_mesh = tetrahedralize(rest, faces, max_volume=params.max_tet_volume or None)
+    # Not split at boundary-only tets (the paper splits them): the boundary-driven solve leaves
+    # those out, exactly, which also reaches targets that flip them (see BoundaryDrivenSolver).
+    tet_mesh = tetrahedralize(rest, faces, max_volume=params.max_tet_volume or None, split_boundary_tets=False)
     lap("tetrahedralize")
     deformed = deform_to_targets(tet_mesh, targets, params, quiet=quiet)
     lap("deform")

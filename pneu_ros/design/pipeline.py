@@ -101,16 +101,21 @@ def target_names_from_paths(paths: Sequence[str | os.PathLike[str]]) -> list[str
 
 
 def read_design_inputs(rest_path: str | os.PathLike[str], target_paths: Sequence[str | os.PathLike[str]],
-                       units: str = "mm") -> tuple[NDArray[np.float64], NDArray[np.int64],
-                                                   list[NDArray[np.float64]], list[str]]:
-    """Read the rest and target surfaces of ``pneu design``.
+                       units: str = "mm", log: Callable[[str], None] | None = None
+                       ) -> tuple[NDArray[np.float64], NDArray[np.int64], list[NDArray[np.float64]], list[str]]:
+    """Read, clean and check the rest and target surfaces of ``pneu design``.
+
+    Seam duplicates are welded and unused vertices dropped, in the rest surface and every
+    target alike (:func:`~pneu_ros.mesh.hygiene.clean_design_surfaces`); ``log`` gets one line
+    saying what was done, when anything was.
 
     Returns ``(rest_vertices (n, 3) m, faces (f, 3) int64, targets: K arrays (n, 3) m,
     target_names: K str)``. Raises InputError naming the file when a file cannot be read,
-    or when a target's vertex count or faces differ from the rest surface's (targets must
-    share its connectivity).
+    when a target's vertex count or faces differ from the rest surface's (targets must
+    share its connectivity), or when the sizes say a file is in other units.
     """
     from ..mesh import read_surface
+    from ..mesh.hygiene import check_design_scale, clean_design_surfaces
 
     if not target_paths:
         raise InputError("design: needs at least one TARGET file")
@@ -128,7 +133,12 @@ def read_design_inputs(rest_path: str | os.PathLike[str], target_paths: Sequence
             raise InputError(f"{path}: face {first} is {f[first].tolist()}, in {rest_path} {rest_f[first].tolist()} "
                              f"(targets must share its connectivity)")
         targets.append(v)
-    return rest_v, rest_f, targets, target_names_from_paths(target_paths)
+    names = target_names_from_paths(target_paths)
+    rest_v, rest_f, targets, cleaning = clean_design_surfaces(rest_v, rest_f, targets)
+    if cleaning.changed and log is not None:
+        log(cleaning.summary(f"{rest_path} and its targets" if targets else str(rest_path)))
+    check_design_scale(rest_v, targets, str(rest_path), [str(p) for p in target_paths], units)
+    return rest_v, rest_f, targets, names
 
 
 def run_design_pipeline(rest_vertices: NDArray[np.float64], faces: NDArray[np.int64],

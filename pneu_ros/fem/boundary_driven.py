@@ -174,6 +174,10 @@ class BoundaryDrivenSolver:
         boundary_ids: ``(b,) int`` vertex ids to prescribe (for a mesh from
             :func:`~pneu_ros.mesh.tetrahedralize`, ``arange(len(outer_vertices))``).
         backend: sparse solver backend (None: the best available).
+
+    Tets whose four vertices are all prescribed (``prescribed_tets (m,) bool``) are left out of
+    :attr:`model` and so of the minimization; their energy is constant, so the deformation is
+    the same, and the results' energies leave it out.
     """
 
     def __init__(self, model: ElasticModel, boundary_ids: ArrayLike, backend: str | None = None) -> None:
@@ -181,10 +185,18 @@ class BoundaryDrivenSolver:
         n = model.mesh.n_vertices
         if len(ids) == 0 or ids.min() < 0 or ids.max() >= n or len(np.unique(ids)) != len(ids):
             raise InputError(f"boundary_ids: must be distinct vertex ids in [0, {n})")
-        self.model = model
         self.boundary_ids = ids
         fixed = np.zeros(n, dtype=bool)
         fixed[ids] = True
+        # A tet whose four vertices are all prescribed has a constant energy, so leaving it out
+        # of the minimization is exact. It must be left out: TetGen leaves such "ear" tets across
+        # nearly flat patches of the surface, and a target that makes the patch slightly concave
+        # flips them, which no interior vertex can undo (splitting one at its centroid does not
+        # help either: the four children's signed volumes add up to the parent's).
+        self.prescribed_tets = fixed[model.mesh.tets].all(axis=1)
+        if self.prescribed_tets.any():
+            model = model.restricted_to(~self.prescribed_tets)
+        self.model = model
         self.free_vertices = np.flatnonzero(~fixed)
         self.equilibrium = EquilibriumSolver(model, (), fixed, backend)
         self._extension: _LaplacianExtension | None = None
@@ -240,9 +252,12 @@ class BoundaryDrivenSolver:
             trial[free_vertices] = x[free_vertices] + increment[free_vertices]
             if not np.all(model.det_f(trial) > 0):
                 trial = untangle(model, trial, free_vertices, params.untangle_rounds)
-            if not np.all(model.det_f(trial) > 0):
-                raise ConvergenceError(f"boundary-driven deformation: inverted tets at load step {step}/{steps} "
-                                       "could not be untangled")
+            det = model.det_f(trial)
+            if not np.all(det > 0):
+                x, y, z = (1e3 * trial[model.mesh.tets[int(np.argmin(det))]].mean(axis=0)).tolist()
+                raise ConvergenceError(f"boundary-driven deformation: {int(np.sum(det <= 0))} inverted tets at load "
+                                       f"step {step}/{steps} could not be untangled (the worst at ({x:.1f}, {y:.1f}, "
+                                       f"{z:.1f}) mm: does the target fold or pinch there?)")
             result = solver.solve((), trial, params, initialization="load_stepping")
             iterations += result.newton_iterations
             history.extend(result.residual_history)

@@ -303,6 +303,12 @@ class ElasticModel:
         other._set_material(youngs_modulus, poisson_ratio)
         return other
 
+    def restricted_to(self, keep: NDArray[np.bool_]) -> "ElasticModel":
+        """The model of the tets ``keep (m,) bool`` only (same vertices, material and element)."""
+        mesh = TetMesh(self.mesh.vertices, self.mesh.tets[keep], self.mesh.region[keep])
+        return ElasticModel(mesh, self.youngs_modulus[keep], self.poisson_ratio[keep], self.lame, self.element,
+                            self.stabilization)
+
     @property
     def rest_vertices(self) -> NDArray[np.float64]:
         return self.mesh.vertices

@@ -108,18 +108,29 @@ def validate_surface(vertices: NDArray[np.float64], faces: NDArray[np.int64], na
     n = len(v)
     directed = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]).astype(np.int64)
     key = directed[:, 0] * n + directed[:, 1]
-    _, directed_counts = np.unique(key, return_counts=True)
+    directed_keys, directed_counts = np.unique(key, return_counts=True)
     undirected = np.sort(directed, axis=1)
-    _, undirected_counts = np.unique(undirected[:, 0] * n + undirected[:, 1], return_counts=True)
-    n_open = int(np.sum(undirected_counts == 1))
-    if n_open:
-        raise InputError(f"{name}: not watertight ({n_open} boundary edges)")
-    n_nonmanifold = int(np.sum(undirected_counts > 2))
-    if n_nonmanifold:
-        raise InputError(f"{name}: not manifold ({n_nonmanifold} edges shared by more than two faces)")
-    if np.any(directed_counts > 1):
+    edge_keys, undirected_counts = np.unique(undirected[:, 0] * n + undirected[:, 1], return_counts=True)
+
+    def near(edge_key: np.integer) -> str:
+        # Where the first offending edge is: its midpoint in mm (surfaces are in m here).
+        a, b = divmod(int(edge_key), n)
+        x, y, z = (0.5e3 * (v[a] + v[b])).tolist()
+        return f"one at ({x:.2f}, {y:.2f}, {z:.2f}) mm"
+
+    is_open = undirected_counts == 1
+    if is_open.any():
+        raise InputError(f"{name}: not watertight ({int(is_open.sum())} boundary edges; "
+                         f"{near(edge_keys[is_open][0])})")
+    is_nonmanifold = undirected_counts > 2
+    if is_nonmanifold.any():
+        raise InputError(f"{name}: not manifold ({int(is_nonmanifold.sum())} edges shared by more than two faces; "
+                         f"{near(edge_keys[is_nonmanifold][0])})")
+    repeated = directed_counts > 1
+    if repeated.any():
         raise InputError(f"{name}: inconsistently oriented faces "
-                         f"({int(np.sum(directed_counts > 1))} edges traversed twice in the same direction)")
+                         f"({int(repeated.sum())} edges traversed twice in the same direction; "
+                         f"{near(directed_keys[repeated][0])})")
     used = np.zeros(n, dtype=bool)
     used[f.ravel()] = True
     if not used.all():
@@ -178,6 +189,7 @@ def check_no_self_intersection(vertices: NDArray[np.float64], faces: NDArray[np.
             finally:
                 os._exit(code)
         _, status = os.waitpid(pid, 0)
+        where = _skipped_facet_location(scratch)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     if os.WIFSIGNALED(status):
@@ -185,9 +197,28 @@ def check_no_self_intersection(vertices: NDArray[np.float64], faces: NDArray[np.
                          "(touching or degenerate triangles)")
     code = os.WEXITSTATUS(status)
     if code == 3:
-        raise InputError(f"{name}: the surface intersects itself")
+        raise InputError(f"{name}: the surface intersects itself{where}")
     if code != 0:
         raise InputError(f"{name}: TetGen cannot check the surface for self-intersections")
+
+
+def _skipped_facet_location(scratch: str) -> str:
+    """``" (N triangles, one at (x, y, z) mm)"`` from the facets TetGen skipped as intersecting.
+
+    TetGen writes them to ``tetgen-tmpfile_skipped.{node,face}`` in its cwd (coordinates in
+    the units it was given, m here); empty when it wrote none or they cannot be read.
+    """
+    try:
+        with open(os.path.join(scratch, "tetgen-tmpfile_skipped.node")) as node_file:
+            node_lines = [line.split() for line in node_file if line.strip() and not line.startswith("#")]
+        with open(os.path.join(scratch, "tetgen-tmpfile_skipped.face")) as face_file:
+            face_lines = [line.split() for line in face_file if line.strip() and not line.startswith("#")]
+        nodes = {int(row[0]): np.array([float(c) for c in row[1:4]]) for row in node_lines[1:]}
+        faces = [[int(c) for c in row[1:4]] for row in face_lines[1:]]
+        x, y, z = (1e3 * np.mean([nodes[k] for k in faces[0]], axis=0)).tolist()
+    except (OSError, ValueError, IndexError, KeyError):
+        return ""
+    return f" ({len(faces)} triangles involved; one at ({x:.2f}, {y:.2f}, {z:.2f}) mm)"
 
 
 def _tetgen_intersection_code(vertices: NDArray[np.float64], faces: NDArray[np.int32], scratch: str) -> int:

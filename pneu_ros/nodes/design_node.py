@@ -92,7 +92,8 @@ class DesignNode(Node):
         with self._busy:
             try:
                 rest, faces, targets, names = read_design_inputs(goal.rest_mesh, list(goal.target_meshes),
-                                                                 goal.units or "mm")
+                                                                 goal.units or "mm",
+                                                                 log=lambda line: self.get_logger().info(line))
                 config = load_design_config(goal.config or None, list(goal.overrides))
                 if not goal.output_dir:
                     raise InputError("output_dir: empty; name the bundle directory to write")

@@ -106,14 +106,33 @@ def test_a_raising_progress_cancels_and_leaves_the_directory_as_it_was(finished,
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cancel"]  # no staging copy left behind
 
 
+def test_read_design_inputs_welds_seams_and_says_so(scene, tmp_path) -> None:
+    # The rest surface and its target with vertex 0 stored twice (a seam), as modellers write it.
+    rest_vertices = np.vstack([scene.rest_vertices, scene.rest_vertices[:1]])
+    target_vertices = np.vstack([scene.targets[0], scene.targets[0][:1]])
+    faces = scene.faces.copy()
+    first_use = np.argwhere(faces == 0)[0]
+    faces[tuple(first_use)] = len(scene.rest_vertices)
+    write_surface(tmp_path / "rest.obj", rest_vertices, faces)
+    write_surface(tmp_path / "target.obj", target_vertices, faces)
+    lines: list[str] = []
+    vertices, cleaned_faces, targets, _ = read_design_inputs(tmp_path / "rest.obj", [tmp_path / "target.obj"],
+                                                            log=lines.append)
+    np.testing.assert_allclose(vertices, scene.rest_vertices, atol=1e-12)
+    np.testing.assert_array_equal(cleaned_faces, scene.faces)
+    np.testing.assert_allclose(targets[0], scene.targets[0], atol=1e-12)
+    assert len(lines) == 1 and "welded 1 seam-duplicate vertices" in lines[0] and "rest.obj" in lines[0]
+
+
 def test_read_design_inputs_reads_mm_and_names_bad_files(scene_files, scene, tmp_path) -> None:
     rest, target = scene_files
     vertices, faces, targets, names = read_design_inputs(rest, [target, target])
     np.testing.assert_allclose(vertices, scene.rest_vertices)
     np.testing.assert_array_equal(faces, scene.faces)
     assert len(targets) == 2 and names == [target.stem[len("target_"):], target.stem[len("target_"):] + "_2"]
-    metres = read_design_inputs(rest, [target], units="m")[0]
-    np.testing.assert_allclose(metres, 1e3 * vertices)
+    # Millimetre files read as metres make an object far too large to print: refused, with a hint.
+    with pytest.raises(InputError, match=r"across, too large to print \(is the file in millimetres\? pass --units mm\)"):
+        read_design_inputs(rest, [target], units="m")
     fewer = tmp_path / "fewer.obj"
     write_surface(fewer, scene.rest_vertices[:-1], scene.faces[:-3] % (len(scene.rest_vertices) - 1), units="mm")
     with pytest.raises(InputError, match="fewer.obj"):

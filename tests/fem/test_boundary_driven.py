@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from pneu_ros.errors import InputError
-from pneu_ros.fem import BoundaryDrivenSolver, ElasticModel, laplacian_guess, solve_boundary_driven
-from pneu_ros.mesh import cylinder_surface, tetrahedralize
+from pneu_ros.fem import BoundaryDrivenSolver, ElasticModel, FemParams, laplacian_guess, solve_boundary_driven
+from pneu_ros.mesh import cylinder_surface, signed_tet_volumes, tetrahedralize
 
 
 @pytest.fixture(scope="module")
@@ -70,3 +70,24 @@ def test_one_solver_for_many_targets_matches_separate_solves(rod) -> None:
         assert reused.converged and reused.initialization == alone.initialization
         np.testing.assert_allclose(reused.x, alone.x, atol=1e-12)
     assert solver.equilibrium.linear_solver.n_analyses == 1  # one symbolic analysis for both
+
+
+def test_a_target_that_flips_boundary_only_tets_is_reached() -> None:
+    # The starfish of the user corpus: TetGen leaves tets of four surface vertices across its
+    # nearly flat patches, and the hump target flips five of them. No interior vertex can undo
+    # that; the solver leaves those tets out (their energy is constant) and reaches the target.
+    from user_corpus import starfish
+
+    shape = starfish()
+    rest, target = 1e-3 * shape.rest, 1e-3 * shape.targets[0]
+    mesh = tetrahedralize(rest, shape.faces, split_boundary_tets=False)
+    boundary_ids = np.arange(len(rest))
+    solver = BoundaryDrivenSolver(ElasticModel(mesh, 1e6, 0.45, element="linear"), boundary_ids)
+    flipped = mesh.vertices.copy()
+    flipped[boundary_ids] = target
+    prescribed = solver.prescribed_tets
+    assert np.sum(signed_tet_volumes(flipped, mesh.tets[prescribed]) <= 0) >= 1  # the case occurs
+    result = solver.solve(target, FemParams(newton_tolerance=1e-6))
+    assert result.converged
+    np.testing.assert_allclose(result.x[boundary_ids], target)
+    assert np.all(signed_tet_volumes(result.x, mesh.tets[~prescribed]) > 0)

@@ -17,7 +17,7 @@ def test_a_good_sphere_passes() -> None:
 
 def test_open_surface() -> None:
     vertices, faces = sphere_surface(0.01, 1)
-    with pytest.raises(InputError, match="ball.obj: not watertight"):
+    with pytest.raises(InputError, match=r"ball.obj: not watertight \(3 boundary edges; one at \(-?\d+\.\d\d, "):
         validate_surface(vertices, faces[1:], "ball.obj")
 
 
@@ -57,8 +57,13 @@ def test_self_intersection() -> None:
     v2, f2 = sphere_surface(0.01, 1, center=(0.0113, 0.0011, 0.0007))
     vertices = np.vstack([v1, v2])
     faces = np.vstack([f1, f2 + len(v1)])
-    with pytest.raises(InputError, match="two.obj: the surface intersects itself"):
+    with pytest.raises(InputError, match=r"two.obj: the surface intersects itself \(\d+ triangles involved; one at "
+                                         r"\((\S+), (\S+), (\S+)\) mm\)") as raised:
         check_no_self_intersection(vertices, faces, "two.obj")
+    # The place named lies where the two balls overlap (x between 1.3 and 10 mm), within a triangle.
+    import re
+    x = float(re.search(r"one at \((\S+),", str(raised.value)).group(1))
+    assert 0.0 < x < 11.3
 
 
 def test_degenerate_contact_that_aborts_tetgen_is_an_input_error() -> None:

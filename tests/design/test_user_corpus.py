@@ -1,0 +1,44 @@
+"""The user-like corpus (tests/user_corpus.py), fast subset: every shape is read, cleaned and
+accepted as a user would hand it over, and the small ones get through the target deformation
+and chamber stage. The whole designs, with their Hausdorff distances, run in
+benchmarks/bench_user_meshes.py (make bench)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from user_corpus import SHAPES
+
+from pneu_ros.config import build_params, load_design_config
+from pneu_ros.design.chambers import ChamberParams, build_chamber_layout, validate_inputs
+from pneu_ros.design.pipeline import read_design_inputs
+
+# The 50k-vertex surface takes a minute to contour and check: make bench has it.
+FAST_SHAPES = [name for name in SHAPES if name != "dense-figure"]
+
+
+@pytest.mark.parametrize("name", FAST_SHAPES)
+def test_every_shape_is_read_cleaned_and_accepted(name, tmp_path) -> None:
+    shape = SHAPES[name]()
+    rest_path, target_paths = shape.write(tmp_path)
+    lines: list[str] = []
+    rest, faces, targets, names = read_design_inputs(rest_path, target_paths, units=shape.units, log=lines.append)
+    validate_inputs(rest, faces, targets, target_names=names)
+    diagonal = float(np.linalg.norm(np.ptp(rest, axis=0)))
+    assert 0.05 < diagonal < 0.2  # metres inside, whatever the file's unit
+    assert all(np.max(np.linalg.norm(t - rest, axis=1)) > 1e-3 for t in targets)
+    if name in ("seamed-ball", "figure"):  # duplicates, and marching cubes' collapsed triangles
+        assert len(lines) == 1 and "welded" in lines[0]
+    if name == "quad-bar":
+        assert len(faces) == 2 * len(shape.faces)  # each quad became two triangles
+
+
+@pytest.mark.parametrize("name", ["seamed-ball", "skinny-bar", "quad-bar", "starfish"])
+def test_small_shapes_get_through_the_target_deformation_and_chambers(name, tmp_path) -> None:
+    shape = SHAPES[name]()
+    rest_path, target_paths = shape.write(tmp_path)
+    rest, faces, targets, names = read_design_inputs(rest_path, target_paths, units=shape.units)
+    params = build_params(ChamberParams, load_design_config().get("chambers"), "chambers")
+    layout = build_chamber_layout(rest, faces, targets, params, target_names=names, quiet=True)
+    assert layout.n_chambers >= 1
+    assert layout.min_wall_thickness >= params.wall_thickness - 1e-4
