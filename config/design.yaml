@@ -29,6 +29,23 @@ fem:
   load_steps: 1
   untangle_rounds: 6
 
+surface:
+  # Not in the paper: the working surface the design simulates on (pneu_ros/mesh/remesh.py).
+  # A user's surface with more vertices than this, or with more than max_bad_share of its
+  # triangles above max_aspect_ratio (longest edge / shortest altitude), is remeshed
+  # isotropically (pymeshlab) and the targets carried across by barycentric mapping.
+  max_vertices: 12000
+  max_aspect_ratio: 20.0
+  max_bad_share: 0.01
+  # > 0: always remesh to this edge length (m); 0: automatic, as above.
+  edge_length: 0.0
+  # How far the working surface may lie from the user's (m; the printer's resolution): the edge
+  # is shortened by refine_factor (at most max_refinements times, within max_vertices) until it does.
+  max_deviation: 1.0e-4
+  refine_factor: 0.75
+  max_refinements: 4
+  iterations: 6
+
 chambers:
   # Paper Sec. 4.2 rigid regions: region growing merges when ||F_l - F_m||_F^2 <= this.
   gradient_threshold: 0.03

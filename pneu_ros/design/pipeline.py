@@ -57,7 +57,7 @@ def stage_hashes(rest_vertices: NDArray[np.float64], faces: NDArray[np.int64],
     """The input hash of every stage (each includes the one before it)."""
     chambers = _hash("chambers", PIPELINE_VERSION, np.asarray(rest_vertices, dtype=np.float64),
                      np.asarray(faces, dtype=np.int64), *[np.asarray(t, dtype=np.float64) for t in targets],
-                     list(target_names), config.get("fem", {}), config.get("chambers", {}))
+                     list(target_names), config.get("fem", {}), config.get("surface", {}), config.get("chambers", {}))
     frame = _hash("frame", chambers, config.get("frame", {}), max_volume)
     optimize = _hash("optimize", frame, config.get("optimize", {}), config.get("fem", {}), mode)
     return {"chambers": chambers, "frame": frame, "optimize": optimize}
@@ -165,6 +165,7 @@ def run_design_pipeline(rest_vertices: NDArray[np.float64], faces: NDArray[np.in
     """
     from ..config import build_params
     from ..fem.params import FemParams
+    from ..mesh.remesh import WorkingSurfaceParams, working_surface
     from ..optimize import OptimizeParams, design_problem, optimize_problem, write_design_bundle
     from .chambers import ChamberLayout, ChamberParams, build_chamber_layout, validate_inputs
     from .design_mesh import DesignMesh, build_design_mesh
@@ -182,9 +183,18 @@ def run_design_pipeline(rest_vertices: NDArray[np.float64], faces: NDArray[np.in
     chamber_params = build_params(ChamberParams, config.get("chambers"), "chambers")
     frame_params = build_params(FrameParams, config.get("frame"), "frame")
     optimize_params = OptimizeParams.from_config(config.get("optimize"))
+    surface_params = build_params(WorkingSurfaceParams, config.get("surface"), "surface")
     validate_inputs(rest, faces, targets, target_names=names)
     check_output_directory(output)
     hashes = stage_hashes(rest, faces, targets, names, config, max_volume, mode)
+    # The stages run on the working surface (the input itself unless it is too fine or too
+    # uneven); the hashes above are of the user's input.
+    working = working_surface(rest, faces, targets, surface_params)
+    say(working.summary(len(rest)))
+    if working.remeshed:
+        rest, faces, targets = working.vertices, working.faces, working.targets
+        validate_inputs(rest, faces, targets, rest_name="the working surface",
+                        target_names=[f"{name} (on the working surface)" for name in names])
     previous = _read_record(Path(output))["stages"]
 
     def finished(stage: str, staging: Path) -> bool:
@@ -192,7 +202,10 @@ def run_design_pipeline(rest_vertices: NDArray[np.float64], faces: NDArray[np.in
         return entry.get("hash") == hashes[stage] and (staging / stage if stage != "optimize" else staging).is_dir()
 
     with atomic_directory(output) as staging:
-        record: dict[str, Any] = {"version": PIPELINE_VERSION, "stages": {}}
+        record: dict[str, Any] = {"version": PIPELINE_VERSION, "stages": {}, "working_surface": {
+            "remeshed": working.remeshed, "reason": working.reason, "n_input_vertices": len(rest_vertices),
+            "n_vertices": len(rest), "edge_length_m": None if not working.remeshed else working.edge_length,
+            "deviation_m": working.deviation}}
         timings: dict[str, float] = {}
         report("chambers", 0, nan, nan)
         if finished("chambers", staging):

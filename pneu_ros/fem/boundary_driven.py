@@ -146,7 +146,9 @@ def untangle(model: ElasticModel, x: NDArray[np.float64], free_vertices: NDArray
             f = np.matmul(corners.transpose(0, 2, 1), shape_gradients)
             sigma = _det3(f)
             root = np.sqrt(sigma**2 + 4.0 * delta2)
-            h = 0.5 * (sigma + root)
+            # h = (sigma + root) / 2, written without the cancellation at sigma << 0 (where it
+            # would round to 0 and the energy to inf during L-BFGS's trial steps).
+            h = np.where(sigma >= 0, 0.5 * (sigma + root), 2.0 * delta2 / (root - sigma))
             norm2 = np.einsum("tij,tij->t", f, f)
             eta = norm2 / (3.0 * h ** (2.0 / 3.0))
             dh = h / root
