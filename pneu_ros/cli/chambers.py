@@ -54,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     from ..config import build_params, load_design_config
     import sys
 
-    from ..design.chambers import ChamberParams, build_chamber_layout, validate_inputs
+    from ..design.chambers import ChamberParams, build_chamber_layout
     from ..design.pipeline import read_design_inputs
     from ..errors import InputError
 
@@ -64,7 +64,6 @@ def run(args: argparse.Namespace) -> int:
     rest, faces, targets, names = read_design_inputs(args.rest, args.targets, units=args.units, log=cleaned.append)
     for line in cleaned if not args.quiet else ():
         print(f"pneu chambers: {line}", file=sys.stderr)
-    validate_inputs(rest, faces, targets, rest_name=args.rest, target_names=args.targets)
     if args.fixed_indices and cleaned:
         raise InputError(f"--fixed-indices: {args.rest} was cleaned on reading ({cleaned[0].split(': ', 1)[-1]}), "
                          "so indices into the file no longer apply; weld the file first")

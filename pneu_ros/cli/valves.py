@@ -34,6 +34,10 @@ def run(args: argparse.Namespace) -> int:
     from ..actuate.hardware import load_hardware_config
     from ..actuate.protocol import ChamberState, FaultFlag
 
+    if args.settle is not None and not args.settle >= 0:
+        from ..errors import InputError
+
+        raise InputError(f"--settle: must be >= 0 s, got {args.settle}")
     cfg = load_hardware_config(args.config)
     s = cfg.serial
     transport = open_transport(args.port, s.baudrate, s.timeout_s, s.retries, s, settle_s=args.settle)

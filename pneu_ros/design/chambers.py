@@ -107,6 +107,19 @@ class ChamberParams:
     merge_same_target: bool = True
     seed: int = 0
 
+    def __post_init__(self) -> None:
+        from ..config import check_ranges
+
+        check_ranges(self, "chambers",
+                     positive=("wall_thickness", "softest_youngs_modulus", "fem_tolerance", "grid_spacing",
+                               "smoothing_sigma", "target_edge_length", "max_strain_angle_deg"),
+                     non_negative=("gradient_threshold", "rigid_threshold", "merge_ratio", "min_volume_gain",
+                                   "descriptor_margin", "max_violated_share", "strain_anisotropy_tolerance",
+                                   "anchor_tolerance", "max_tet_volume", "thickness_margin", "max_decimation",
+                                   "relaxation_iterations", "taubin_iterations", "max_refinement_iterations"))
+        if not -1.0 < self.poisson_ratio < 0.5:
+            raise InputError(f"chambers.poisson_ratio: must lie in (-1, 0.5), got {self.poisson_ratio}")
+
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class ChamberLayout:
@@ -310,6 +323,7 @@ def validate_inputs(rest_vertices: NDArray[np.float64], faces: NDArray[np.int64]
     rest = np.asarray(rest_vertices)
     faces = np.asarray(faces)
     validate_surface(rest, faces, rest_name)
+    _check_one_shell(rest, faces, rest_name)
     for k, (target, name) in enumerate(zip(targets, names)):
         target = np.asarray(target)
         if target.shape != rest.shape:
@@ -328,6 +342,23 @@ def validate_inputs(rest_vertices: NDArray[np.float64], faces: NDArray[np.int64]
     check_no_self_intersection(rest, faces, rest_name)
     for target, name in zip(targets, names):
         check_no_self_intersection(np.asarray(target), faces, name)
+
+
+def _check_one_shell(vertices: NDArray[np.float64], faces: NDArray[np.int64], name: str) -> None:
+    """Refuse a surface made of several closed shells (separate bodies, or a hollow one)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(vertices)
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
+    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
+    count, label = connected_components(graph, directed=False)
+    if count > 1:
+        sizes = np.bincount(label)
+        second = int(np.argsort(sizes)[-2])
+        x, y, z = (1e3 * vertices[label == second].mean(axis=0)).tolist()
+        raise InputError(f"{name}: the surface has {count} separate shells (the second largest, {sizes[second]} "
+                         f"vertices, around ({x:.1f}, {y:.1f}, {z:.1f}) mm); design each body on its own")
 
 
 def anchored_vertices(rest_vertices: NDArray[np.float64], targets: tuple[NDArray[np.float64], ...],
@@ -565,7 +596,8 @@ def build_chamber_surfaces(tet_mesh: TetMesh, tet_label: NDArray[np.int64], oute
 
 
 def deform_to_targets(tet_mesh: TetMesh, targets: tuple[NDArray[np.float64], ...], params: ChamberParams,
-                      quiet: bool = True) -> tuple[NDArray[np.float64], ...]:
+                      quiet: bool = True, target_names: tuple[str, ...] | None = None
+                      ) -> tuple[NDArray[np.float64], ...]:
     """Boundary-driven Neo-Hookean deformation of the tet mesh to each target (paper Sec. 4.1).
 
     The outer-surface vertices (the first n of the tet mesh) are placed at the target and the
@@ -587,9 +619,13 @@ def deform_to_targets(tet_mesh: TetMesh, targets: tuple[NDArray[np.float64], ...
     progress = tqdm(list(enumerate(targets)), desc="deforming to targets", unit="target", file=sys.stderr,
                     disable=quiet or not sys.stderr.isatty())
     for k, target in progress:
-        result = solver.solve(target, params=fem_params)
+        try:
+            result = solver.solve(target, params=fem_params)
+        except ConvergenceError as exc:
+            raise ConvergenceError(f"target {target_names[k] if target_names else k}: {exc}") from None
         if not result.converged:
-            raise ConvergenceError(f"target {k}: the boundary-driven deformation did not converge "
+            raise ConvergenceError(f"target {target_names[k] if target_names else k}: the boundary-driven "
+                                   f"deformation did not converge "
                                    f"(residual {result.residual:.3g} after {result.newton_iterations} Newton steps)")
         out.append(np.asarray(result.x, dtype=np.float64).reshape(-1, 3))
     return tuple(out)
@@ -642,7 +678,7 @@ def build_chamber_layout(rest_vertices: NDArray[np.float64], faces: NDArray[np.i
     # those out, exactly, which also reaches targets that flip them (see BoundaryDrivenSolver).
     tet_mesh = tetrahedralize(rest, faces, max_volume=params.max_tet_volume or None, split_boundary_tets=False)
     lap("tetrahedralize")
-    deformed = deform_to_targets(tet_mesh, targets, params, quiet=quiet)
+    deformed = deform_to_targets(tet_mesh, targets, params, quiet=quiet, target_names=names)
     lap("deform")
     always_rigid, _ = always_rigid_tets(tet_mesh.vertices, deformed, tet_mesh.tets, rest, targets, faces, params)
     lap("rigid")

@@ -116,6 +116,7 @@ def read_design_inputs(rest_path: str | os.PathLike[str], target_paths: Sequence
     """
     from ..mesh import read_surface
     from ..mesh.hygiene import check_design_scale, clean_design_surfaces
+    from .chambers import validate_inputs
 
     if not target_paths:
         raise InputError("design: needs at least one TARGET file")
@@ -137,7 +138,10 @@ def read_design_inputs(rest_path: str | os.PathLike[str], target_paths: Sequence
     rest_v, rest_f, targets, cleaning = clean_design_surfaces(rest_v, rest_f, targets)
     if cleaning.changed and log is not None:
         log(cleaning.summary(f"{rest_path} and its targets" if targets else str(rest_path)))
-    check_design_scale(rest_v, targets, str(rest_path), [str(p) for p in target_paths], units)
+    target_files = [str(p) for p in target_paths]
+    check_design_scale(rest_v, targets, str(rest_path), target_files, units)
+    # Checked here too, so that a refusal names the file rather than the target's name.
+    validate_inputs(rest_v, rest_f, targets, rest_name=str(rest_path), target_names=target_files)
     return rest_v, rest_f, targets, names
 
 

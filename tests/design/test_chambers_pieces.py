@@ -39,6 +39,13 @@ def test_config_section_equals_dataclass_defaults() -> None:
     assert set(section) == {f.name for f in dataclasses.fields(ChamberParams)}
 
 
+def test_out_of_range_parameters_are_refused_naming_the_key() -> None:
+    with pytest.raises(InputError, match=r"chambers.wall_thickness: must be > 0, got -0.001"):
+        ChamberParams(wall_thickness=-1e-3)
+    with pytest.raises(InputError, match=r"chambers.poisson_ratio: must lie in \(-1, 0.5\)"):
+        ChamberParams(poisson_ratio=0.5)
+
+
 def test_greedy_clusters_split_at_a_jump_and_repeat_with_the_seed() -> None:
     n = 40
     gradients = np.repeat(np.eye(3)[None], n, axis=0)

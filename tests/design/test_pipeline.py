@@ -124,6 +124,30 @@ def test_read_design_inputs_welds_seams_and_says_so(scene, tmp_path) -> None:
     assert len(lines) == 1 and "welded 1 seam-duplicate vertices" in lines[0] and "rest.obj" in lines[0]
 
 
+def test_read_design_inputs_refuses_in_one_line_naming_the_file(tmp_path) -> None:
+    from pneu_ros.mesh import sphere_surface
+
+    ball, faces = sphere_surface(0.02, 2)
+    write_surface(tmp_path / "ball.obj", ball, faces)
+    write_surface(tmp_path / "open.obj", ball, faces[1:])
+    # The open target has one face fewer; same vertices, so connectivity differs: give the rest one too.
+    write_surface(tmp_path / "open_rest.obj", ball, faces[1:])
+    with pytest.raises(InputError, match=r"open_rest.obj: not watertight \(3 boundary edges; one at "):
+        read_design_inputs(tmp_path / "open_rest.obj", [tmp_path / "open.obj"])
+    # Two bodies in one file.
+    other, other_faces = sphere_surface(0.01, 1, center=(0.05, 0.0, 0.0))
+    write_surface(tmp_path / "two.obj", np.vstack([ball, other]), np.vstack([faces, other_faces + len(ball)]))
+    with pytest.raises(InputError, match=r"two.obj: the surface has 2 separate shells \(the second largest, 42 "
+                                         r"vertices, around \(50.0, 0.0, 0.0\) mm\); design each body on its own"):
+        read_design_inputs(tmp_path / "two.obj", [tmp_path / "two.obj"])
+    # A target that crosses itself is named by its file, with a place.
+    dented = ball.copy()
+    dented[ball[:, 0] > 0.015] += np.array([-0.0437, 0.0013, 0.0007])  # pushes a cap through the far side
+    write_surface(tmp_path / "dented.obj", dented, faces)
+    with pytest.raises(InputError, match=r"dented.obj: the surface intersects itself \(\d+ triangles involved; one at "):
+        read_design_inputs(tmp_path / "ball.obj", [tmp_path / "dented.obj"])
+
+
 def test_read_design_inputs_reads_mm_and_names_bad_files(scene_files, scene, tmp_path) -> None:
     rest, target = scene_files
     vertices, faces, targets, names = read_design_inputs(rest, [target, target])

@@ -59,6 +59,11 @@ def test_valves_status_pulse_vent(firmware_built, capsys):
         sim.cleanup()
 
 
+def test_valves_refuses_a_negative_settle_time_before_opening_the_port(capsys):
+    assert main(["valves", "--port", "/dev/does-not-exist", "--settle", "-1", "status"]) == 2
+    assert capsys.readouterr().err.strip().endswith("--settle: must be >= 0 s, got -1.0")
+
+
 def test_firmware_build_cli(capsys):
     assert main(["firmware", "build"]) == 0
     assert capsys.readouterr().out.strip().endswith("valve_array.elf")

@@ -54,3 +54,13 @@ def test_bad_parameters_name_the_key() -> None:
         WorkingSurfaceParams(max_deviation=0.0)
     with pytest.raises(InputError, match="surface.edge_length"):
         WorkingSurfaceParams(edge_length=-1.0)
+
+
+def test_config_section_equals_dataclass_defaults() -> None:
+    import dataclasses
+
+    from pneu_ros.config import build_params, load_design_config
+
+    section = load_design_config()["surface"]
+    assert build_params(WorkingSurfaceParams, section, "surface") == WorkingSurfaceParams()
+    assert set(section) == {f.name for f in dataclasses.fields(WorkingSurfaceParams)}
