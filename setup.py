@@ -19,6 +19,22 @@ def files_under(folder: str) -> list[str]:
 
 NODES = ("design_node", "simulation_node", "pose_sequencer_node", "valve_driver_node")
 
+# Not install requirements: the ROS 2 wheels (a ROS install provides them, and pip must not
+# replace them there), the build-time interface generators, the test runner and its helpers,
+# and the benchmark-only peer FEM.
+NOT_INSTALL_REQUIREMENTS = ("ros-", "pytest", "catkin-pkg", "scikit-fem")
+
+
+def install_requirements() -> list[str]:
+    """The runtime libraries of requirements.txt, by name (the exact pins live in constraints.txt)."""
+    names = []
+    for line in (HERE / "requirements.txt").read_text().splitlines():
+        requirement = line.split("#", 1)[0].strip()
+        if requirement and not requirement.startswith(NOT_INSTALL_REQUIREMENTS):
+            names.append(requirement.split("==", 1)[0])
+    return names
+
+
 setup(
     name=PACKAGE,
     version="0.1.0",
@@ -31,7 +47,7 @@ setup(
         (f"share/{PACKAGE}/config", files_under("config")),
         (f"share/{PACKAGE}/launch", files_under("launch")),
     ],
-    install_requires=["numpy", "scipy", "trimesh", "meshio", "tetgen", "pyyaml", "pyserial"],
+    install_requires=install_requirements(),
     zip_safe=True,
     maintainer="pneu_ros maintainers",
     maintainer_email="maintainers@pneu-ros.org",

@@ -134,3 +134,38 @@ def test_atomic_outputs_get_the_usual_modes(tmp_path):
     assert (tmp_path / "out.txt").stat().st_mode & 0o777 == FILE_MODE
     assert (tmp_path / "bundle").stat().st_mode & 0o777 == DIRECTORY_MODE
     assert FILE_MODE & 0o044  # readable by others under any usual umask (022, 002)
+
+
+def test_install_requires_covers_every_third_party_import() -> None:
+    """setup.py's install_requires names the distribution of every library pneu_ros imports
+    (ROS 2 packages excepted: a ROS install provides them)."""
+    import ast
+    import importlib.metadata
+    import re
+    import runpy
+    import sys
+    from pathlib import Path
+    from unittest import mock
+
+    root = Path(__file__).resolve().parent.parent
+    with mock.patch("setuptools.setup") as setup:
+        runpy.run_path(str(root / "setup.py"))
+    declared = {re.sub(r"[-_.]+", "-", name).lower() for name in setup.call_args.kwargs["install_requires"]}
+    ros = {"rclpy", "std_msgs", "std_srvs", "shape_msgs", "geometry_msgs", "diagnostic_msgs", "lifecycle_msgs",
+           "action_msgs", "builtin_interfaces", "pneu_msgs", "launch", "launch_ros", "ament_index_python",
+           "rosidl_runtime_py", "rcl_interfaces", "visualization_msgs", "sensor_msgs", "rosgraph_msgs"}
+    modules = set()
+    for path in (root / "pneu_ros").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                modules |= {alias.name.split(".")[0] for alias in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                modules.add(node.module.split(".")[0])
+    third_party = modules - set(sys.stdlib_module_names) - ros - {"pneu_ros", "__future__"}
+    providers = importlib.metadata.packages_distributions()
+    missing = {}
+    for module in sorted(third_party):
+        distributions = {re.sub(r"[-_.]+", "-", d).lower() for d in providers.get(module, [module])}
+        if not distributions & declared:
+            missing[module] = sorted(distributions)
+    assert not missing, f"imported but not in install_requires: {missing}"

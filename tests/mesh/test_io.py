@@ -77,3 +77,12 @@ def test_write_tet_mesh_checks_cell_data_length(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="cell_data"):
         write_tet_mesh(tmp_path / "m.vtu", mesh, cell_data={"E": np.zeros(3)})
     assert not (tmp_path / "m.vtu").exists()
+
+
+def test_a_binary_garbage_file_is_refused_in_one_line(tmp_path) -> None:
+    garbage = tmp_path / "scan.obj"
+    garbage.write_bytes(np.random.default_rng(0).integers(0, 256, 3000, dtype=np.uint8).tobytes())
+    with pytest.raises(InputError) as raised:
+        read_surface(garbage)
+    message = str(raised.value)
+    assert message.startswith(f"{garbage}: ") and "\n" not in message and "No module" not in message
