@@ -49,16 +49,57 @@ def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
         tmp.write_text(text)
 
 
+def _process_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, another user's
+        return True
+    return True
+
+
+def _staging_prefix(final: Path) -> str:
+    return f".{final.name}.atom-"
+
+
+def recover_directory(path: str | os.PathLike[str]) -> None:
+    """Repair what a killed :func:`atomic_directory` left beside ``path``.
+
+    - ``.NAME.old`` without ``NAME``: the kill came between the two renames; the old result is
+      moved back.
+    - ``.NAME.old`` beside ``NAME``: the kill came after them; the old copy is removed.
+    - staging directories ``.NAME.atom-<pid>-*`` whose process is gone are removed.
+    """
+    final = Path(path)
+    old = final.with_name(f".{final.name}.old")
+    if old.is_dir():
+        if final.exists():
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(old, final)
+    if not final.parent.is_dir():
+        return
+    prefix = _staging_prefix(final)
+    for entry in final.parent.iterdir():
+        if entry.name.startswith(prefix) and entry.is_dir():
+            pid_text = entry.name[len(prefix):].split("-", 1)[0]
+            if pid_text.isdigit() and not _process_alive(int(pid_text)):
+                shutil.rmtree(entry, ignore_errors=True)
+
+
 @contextlib.contextmanager
 def atomic_directory(path: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a fresh staging directory; on success it replaces ``path`` as a whole.
 
     Files already in ``path`` are copied into the staging directory first, so that a stage
-    can add to an existing bundle (resume) without ever leaving it half-updated.
+    can add to an existing bundle (resume) without ever leaving it half-updated. What an
+    earlier, killed call left behind is repaired first (:func:`recover_directory`).
     """
     final = Path(path)
     final.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
+    recover_directory(final)
+    staging = Path(tempfile.mkdtemp(prefix=f"{_staging_prefix(final)}{os.getpid()}-", dir=final.parent))
     try:
         if final.is_dir():
             shutil.copytree(final, staging, dirs_exist_ok=True)

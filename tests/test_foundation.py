@@ -125,6 +125,32 @@ def test_atomic_outputs_leave_nothing_on_failure(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bundle", "out.txt"]
 
 
+def test_atomic_directory_repairs_what_a_killed_run_left(tmp_path):
+    import subprocess
+    import sys
+
+    bundle = tmp_path / "bundle"
+    # Killed between its two renames: the result sits in .bundle.old and bundle is gone.
+    old = tmp_path / ".bundle.old"
+    old.mkdir()
+    (old / "a.json").write_text("{}")
+    # Killed while staging: a staging directory of a process that no longer exists.
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    stale = tmp_path / f".bundle.atom-{int(dead.stdout)}-x1y2"
+    stale.mkdir()
+    (stale / "half.json").write_text("{")
+    with atomic_directory(bundle) as staging:
+        assert (staging / "a.json").read_text() == "{}"  # the recovered result was the starting point
+        (staging / "b.json").write_text("{}")
+    assert sorted(p.name for p in bundle.iterdir()) == ["a.json", "b.json"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bundle"]
+    # Killed after both renames: a leftover .bundle.old beside the result is removed.
+    old.mkdir()
+    with atomic_directory(bundle):
+        pass
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bundle"]
+
+
 def test_atomic_outputs_get_the_usual_modes(tmp_path):
     from pneu_ros.atomic import DIRECTORY_MODE, FILE_MODE
 

@@ -254,6 +254,9 @@ def run_design_pipeline(rest_vertices: NDArray[np.float64], faces: NDArray[np.in
             record["stages"]["optimize"] = previous["optimize"] | {"resumed": True}
             say("optimize: resumed")
         else:
+            # Everything made from the previous design goes: print files, V(p) curves and the
+            # simulated surfaces would otherwise describe a design that no longer exists.
+            _remove_design_outputs(staging)
             start = time.perf_counter()
             fixed = np.asarray(layout.fixed, dtype=bool)
             problem = design_problem(design, optimize_params, mode, fixed=fixed)
@@ -273,6 +276,17 @@ def run_design_pipeline(rest_vertices: NDArray[np.float64], faces: NDArray[np.in
                 f"{', '.join(f'{h:.2e}' for h in result.hausdorff)} in {result.seconds:.1f} s")
         write_text_atomic(staging / PIPELINE_JSON, json.dumps(record, indent=2) + "\n")
     return content
+
+
+def _remove_design_outputs(bundle: Path) -> None:
+    """Remove what was made from a bundle's design: ``fabrication/``, ``volume_curves.json``, the
+    simulated surfaces, the bundle files themselves (written anew)."""
+    from ..fabricate.bundle import FABRICATION_DIR
+    from ..optimize.bundle import VOLUME_CURVES_JSON
+
+    _clear(bundle / FABRICATION_DIR)
+    for path in [bundle / VOLUME_CURVES_JSON, *bundle.glob("simulated_*.obj")]:
+        path.unlink(missing_ok=True)
 
 
 def _clear(directory: Path) -> None:

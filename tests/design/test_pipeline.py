@@ -66,6 +66,11 @@ def test_an_optimize_setting_reruns_only_the_optimization(finished, scene, tmp_p
 
     out = tmp_path / "alpha"
     shutil.copytree(finished[0], out)
+    # Outputs made from the old design: print files, a V(p) sweep, a renamed target's surface.
+    (out / "fabrication").mkdir()
+    (out / "fabrication" / "report.md").write_text("old design")
+    (out / "volume_curves.json").write_text("{}")
+    (out / "simulated_old_name.obj").write_text("")
     changed = load_design_config(overrides=FAST + ["optimize.alpha=0.01"])
     calls = []
     content = run_design_pipeline(scene.rest_vertices, scene.faces, scene.targets, scene.target_names, out, changed,
@@ -74,6 +79,8 @@ def test_an_optimize_setting_reruns_only_the_optimization(finished, scene, tmp_p
     assert record["stages"]["chambers"].get("resumed") and record["stages"]["frame"].get("resumed")
     assert not record["stages"]["optimize"].get("resumed")
     assert content["optimization"]["alpha"] == 0.01
+    assert not (out / "fabrication").exists() and not (out / "volume_curves.json").exists()
+    assert not (out / "simulated_old_name.obj").exists() and (out / f"simulated_{scene.target_names[0]}.obj").exists()
     # Progress: every stage start (iteration 0, NaN), then one call per optimizer iteration.
     assert [c[:2] for c in calls[:3]] == [("chambers", 0), ("frame", 0), ("optimize", 0)]
     assert all(np.isnan(c[2]) and np.isnan(c[3]) for c in calls[:3])
