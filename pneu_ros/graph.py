@@ -19,6 +19,7 @@ from typing import Any
 
 from .config import config_path, load_yaml
 from .errors import InputError, PneuError
+from .processes import die_with_parent
 
 NODES = ("design_node", "simulation_node", "pose_sequencer_node", "valve_driver_node")
 
@@ -82,7 +83,8 @@ class GraphProcesses:
             # A session of its own: a terminal's Ctrl-C reaches only us, and stop() then sends each
             # node exactly one SIGINT (a second one would interrupt the valve driver's exit vent).
             self.processes[node] = subprocess.Popen(self.spec.command(node), env=self.env, stdout=log,
-                                                    stderr=subprocess.STDOUT, start_new_session=True)
+                                                    stderr=subprocess.STDOUT, start_new_session=True,
+                                                    preexec_fn=die_with_parent(signal.SIGINT))
         return self
 
     def check(self) -> None:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import shutil
+import signal
 import subprocess
 import tempfile
 import time
@@ -26,6 +27,7 @@ import weakref
 from pathlib import Path
 
 from ..errors import HardwareError
+from ..processes import die_with_parent
 from .protocol import FIRMWARE_DIR
 
 BUILD_DIR = FIRMWARE_DIR / "build"
@@ -141,7 +143,7 @@ class FirmwareSimulator:
             [str(HARNESS), str(FIRMWARE_ELF), "--link", str(self.link_path), "--pin-log", str(self.pin_log_path),
              "--speed", repr(self.speed), "--clock-file", str(self.clock_path),
              "--rx-log", str(self.rx_log_path), "--sensor-mv", repr(self.sensor_mv)],
-            stdout=subprocess.PIPE, stderr=self._stderr, text=True)
+            stdout=subprocess.PIPE, stderr=self._stderr, text=True, preexec_fn=die_with_parent(signal.SIGTERM))
         self._procs.append(self._proc)
         assert self._proc.stdout is not None
         line = self._proc.stdout.readline().strip()
