@@ -48,12 +48,10 @@ def _read_indices(path: str, n: int):  # type: ignore[no-untyped-def]
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
+    import sys
 
     from ..atomic import atomic_directory
     from ..config import build_params, load_design_config
-    import sys
-
     from ..design.chambers import ChamberParams, build_chamber_layout
     from ..design.pipeline import read_design_inputs
     from ..errors import InputError
