@@ -40,7 +40,8 @@ surface:
   # > 0: always remesh to this edge length (m); 0: automatic, as above.
   edge_length: 0.0
   # How far the working surface may lie from the user's (m; the printer's resolution): the edge
-  # is shortened by refine_factor (at most max_refinements times, within max_vertices) until it does.
+  # is shortened by refine_factor (at most max_refinements times, within max_vertices, and within
+  # 1.5x the input's count for a surface remeshed for its slivers only) until it does.
   max_deviation: 1.0e-4
   refine_factor: 0.75
   max_refinements: 4

@@ -176,8 +176,12 @@ def working_surface(rest: NDArray[np.float64], faces: NDArray[np.int64], targets
                   f"surface.max_aspect_ratio = {params.max_aspect_ratio:g}")
     else:
         return WorkingSurface(rest, faces, targets, False, math.nan, 0.0, "")
-    # Shorter edges bring the working surface closer to the input, within the vertex budget.
-    finest = min(edge, edge_for(params.max_vertices)) if params.edge_length <= 0 else edge
+    # Shorter edges bring the working surface closer to the input, within the vertex budget:
+    # max_vertices, and for a surface remeshed only for its slivers 1.5 times its own count
+    # (the figure-in-metres of the corpus went from 4,988 to 9,901 vertices without the cap).
+    budget = params.max_vertices if len(rest) > params.max_vertices else min(params.max_vertices,
+                                                                             int(1.5 * len(rest)))
+    finest = min(edge, edge_for(budget)) if params.edge_length <= 0 else edge
     for refinement in range(params.max_refinements + 1):
         vertices, working_faces = _remesh(rest, faces, edge, params.iterations, params.max_deviation)
         deviation = _deviation(vertices, working_faces, rest, faces)
