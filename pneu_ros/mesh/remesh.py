@@ -114,7 +114,7 @@ def _remesh(vertices: NDArray[np.float64], faces: NDArray[np.int64], edge_length
 
     # pymeshlab works in the mesh's own units; millimetres keep its absolute tolerances sane.
     # checksurfdist refuses collapses and flips that leave the input by more than half the
-    # allowed deviation (measured on the figure of the corpus: 0.28 mm without, 0.08 mm with
+    # allowed deviation (measured on the figure of the corpus: 0.28 mm without, 0.08-0.09 mm with
     # it and a 60 degree feature angle, at the same 1.35 mm edge).
     meshes = pymeshlab.MeshSet()
     meshes.add_mesh(pymeshlab.Mesh(vertices * 1e3, faces))
