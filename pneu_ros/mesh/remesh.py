@@ -51,19 +51,16 @@ class WorkingSurfaceParams:
     iterations: int = 6
 
     def __post_init__(self) -> None:
+        from ..config import check_ranges
+
+        check_ranges(self, "surface", positive=("max_aspect_ratio", "max_deviation"), at_least_one=("iterations",),
+                     non_negative=("edge_length", "max_refinements", "max_bad_share"))
         if self.max_vertices < 100:
             raise InputError(f"surface.max_vertices: must be >= 100, got {self.max_vertices}")
-        for name in ("max_aspect_ratio", "max_deviation"):
-            if not getattr(self, name) > 0:
-                raise InputError(f"surface.{name}: must be > 0, got {getattr(self, name)}")
-        if not 0 <= self.max_bad_share <= 1:
+        if not self.max_bad_share <= 1:
             raise InputError(f"surface.max_bad_share: must lie in [0, 1], got {self.max_bad_share}")
-        if self.edge_length < 0:
-            raise InputError(f"surface.edge_length: must be >= 0 m (0: automatic), got {self.edge_length}")
         if not 0 < self.refine_factor < 1:
             raise InputError(f"surface.refine_factor: must lie in (0, 1), got {self.refine_factor}")
-        if self.max_refinements < 0 or self.iterations < 1:
-            raise InputError("surface.max_refinements must be >= 0 and surface.iterations >= 1")
 
 
 @dataclasses.dataclass(frozen=True)
