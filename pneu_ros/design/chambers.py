@@ -595,6 +595,25 @@ def build_chamber_surfaces(tet_mesh: TetMesh, tet_label: NDArray[np.int64], oute
 # --------------------------------------------------------------------------------------------
 
 
+def split_unflipped_boundary_tets(mesh: TetMesh, n_boundary: int, targets: tuple[NDArray[np.float64], ...]
+                                  ) -> TetMesh:
+    """The paper's split of tets whose four vertices lie on the surface, for those that no target
+    flips. A flipped one stays whole: no centroid could untangle it (the children's signed
+    volumes add up to the parent's), and the boundary-driven solve leaves it out, exactly, since
+    its energy is constant (see :class:`~pneu_ros.fem.BoundaryDrivenSolver`)."""
+    from ..mesh.tetmesh import signed_tet_volumes
+    from ..mesh.tetrahedralize import split_tets_at_centroids
+
+    surface_only = np.all(mesh.tets < n_boundary, axis=1)
+    flipped = np.zeros(mesh.n_tets, dtype=bool)
+    for target in targets:
+        placed = mesh.vertices.copy()
+        placed[:n_boundary] = target
+        flipped |= surface_only & (signed_tet_volumes(placed, mesh.tets) <= 0)
+    vertices, tets, region = split_tets_at_centroids(mesh.vertices, mesh.tets, mesh.region, surface_only & ~flipped)
+    return TetMesh(vertices, tets, region)
+
+
 def deform_to_targets(tet_mesh: TetMesh, targets: tuple[NDArray[np.float64], ...], params: ChamberParams,
                       quiet: bool = True, target_names: tuple[str, ...] | None = None
                       ) -> tuple[NDArray[np.float64], ...]:
@@ -674,9 +693,9 @@ def build_chamber_layout(rest_vertices: NDArray[np.float64], faces: NDArray[np.i
     anchored = anchored_vertices(rest, targets, params.anchor_tolerance, fixed)
     violated_share = check_strain_directions(rest, targets, faces, params)
     lap("validate")
-    # Not split at boundary-only tets (the paper splits them): the boundary-driven solve leaves
-    # those out, exactly, which also reaches targets that flip them (see BoundaryDrivenSolver).
-    tet_mesh = tetrahedralize(rest, faces, max_volume=params.max_tet_volume or None, split_boundary_tets=False)
+    tet_mesh = split_unflipped_boundary_tets(
+        tetrahedralize(rest, faces, max_volume=params.max_tet_volume or None, split_boundary_tets=False),
+        len(rest), targets)
     lap("tetrahedralize")
     deformed = deform_to_targets(tet_mesh, targets, params, quiet=quiet, target_names=names)
     lap("deform")

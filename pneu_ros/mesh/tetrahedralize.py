@@ -158,7 +158,14 @@ def split_all_boundary_tets(vertices: NDArray[np.float64], tets: NDArray[np.int6
     and is replaced by four tets, each the original with one vertex swapped for the
     centroid, which keeps the positive orientation.
     """
-    on_boundary = np.all(tets < n_boundary_vertices, axis=1)
+    return split_tets_at_centroids(vertices, tets, region, np.all(tets < n_boundary_vertices, axis=1))
+
+
+def split_tets_at_centroids(vertices: NDArray[np.float64], tets: NDArray[np.int64], region: NDArray[np.int64],
+                            which: NDArray[np.bool_]) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64]]:
+    """Split the tets ``which (m,) bool`` into four at their centroids (see
+    :func:`split_all_boundary_tets`); the centroids are appended after all existing vertices."""
+    on_boundary = np.asarray(which, dtype=bool)
     if not np.any(on_boundary):
         return vertices, tets, region
     split = tets[on_boundary]

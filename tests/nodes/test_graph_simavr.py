@@ -186,7 +186,12 @@ def test_configure_vents_a_board_that_still_holds_pressure(ros, simulator, tmp_p
     earlier.connect()
     earlier.wait_vented(timeout_s=20.0)  # the boot vent holds off inflates until it has run full_vent_ms
     earlier.pulse(0, "inflate", 100)
-    time.sleep(0.3)
+    # Wait for the pulse to end on the firmware's clock, which lags the wall clock under load
+    # (a fixed 0.3 s wall wait once read the clock 6 ms before the pulse ended).
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and not any(
+            end < float("inf") for _, end in open_intervals(simulator.pin_events(), "c0_inflate")):
+        time.sleep(0.05)
     earlier.close()
     left_at = simulator.sim_time_ms()
     driver = ros.start("valve_driver_node", parameters={"port": simulator.pty_path, "autostart": True,
