@@ -143,13 +143,6 @@ def _closest(points: NDArray[np.float64], vertices: NDArray[np.float64], faces: 
     return np.sqrt(np.maximum(np.asarray(squared).reshape(-1), 0.0)), triangle, weights
 
 
-def _deviation(working: NDArray[np.float64], working_faces: NDArray[np.int64], user: NDArray[np.float64],
-               user_faces: NDArray[np.int64]) -> float:
-    there, _, _ = _closest(working, user, user_faces)
-    back, _, _ = _closest(user, working, working_faces)
-    return float(max(there.max(initial=0.0), back.max(initial=0.0)))
-
-
 def working_surface(rest: NDArray[np.float64], faces: NDArray[np.int64], targets: Sequence[NDArray[np.float64]],
                     params: WorkingSurfaceParams = WorkingSurfaceParams()) -> WorkingSurface:
     """The working surface of a rest surface and its targets (see the module docstring)."""
@@ -181,12 +174,15 @@ def working_surface(rest: NDArray[np.float64], faces: NDArray[np.int64], targets
     finest = min(edge, edge_for(budget)) if params.edge_length <= 0 else edge
     for refinement in range(params.max_refinements + 1):
         vertices, working_faces = _remesh(rest, faces, edge, params.iterations, params.max_deviation)
-        deviation = _deviation(vertices, working_faces, rest, faces)
+        # Both ways: the working vertices to the input, and the input's vertices to the working
+        # surface. The first query's triangles and weights are also the targets' mapping.
+        there, triangle, weights = _closest(vertices, rest, faces)
+        back, _, _ = _closest(rest, vertices, working_faces)
+        deviation = float(max(there.max(initial=0.0), back.max(initial=0.0)))
         if (deviation <= params.max_deviation or refinement == params.max_refinements
                 or edge * params.refine_factor < finest):
             break
         edge *= params.refine_factor
-    _, triangle, weights = _closest(vertices, rest, faces)
     mapped = tuple(np.einsum("kc,kcd->kd", weights, target[faces[triangle]]) for target in targets)
     # The working rest surface is the same map applied to the rest (on the surface up to round-off).
     rest_mapped = np.einsum("kc,kcd->kd", weights, rest[faces[triangle]])
