@@ -50,8 +50,10 @@ $(STAMPS)/package: setup.py setup.cfg $(STAMPS)/requirements
 setup: apt $(STAMPS)/requirements $(STAMPS)/msgs $(STAMPS)/package
 	@if [ -f firmware/Makefile ]; then $(MAKE) -s -C firmware; fi
 
+# One pytest worker per core (pytest-xdist), whole test files to a worker so that module fixtures
+# are built once; one BLAS thread per worker, or two workers' BLAS threads fight over the cores.
 test: setup
-	$(PY) -m pytest -q
+	OPENBLAS_NUM_THREADS=1 $(PY) -m pytest -q -n auto --dist loadfile
 
 demo: setup
 	$(VENV)/bin/pneu demo

@@ -1,7 +1,9 @@
 """Project-wide test configuration.
 
 In CI (``CI`` set) a skipped test is a failure: CI installs everything, so nothing may skip.
-DDS discovery is kept on the loopback for every test.
+DDS discovery is kept on the loopback for every test, and each pytest-xdist worker (``make test``
+runs one per core) has ROS domains of its own (tests/ros_domains.py), so that two workers' graphs
+never meet.
 """
 
 from __future__ import annotations

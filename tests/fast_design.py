@@ -1,8 +1,10 @@
 """Configuration overrides that make a design pipeline run take seconds (tests only).
 
-A thick, sparse frame (few groups and tets) and one optimizer iteration: the runs exercise the
-pipeline, bundle, nodes and demo, not the optimizer's accuracy (tests/optimize does that).
+A sparse frame (few groups) and one optimizer iteration: the runs exercise the pipeline, bundle,
+nodes and demo, not the optimizer's accuracy (tests/optimize does that). The frame keeps its
+default strut thickness and offset: a thicker frame crowds the 6 mm wall and makes TetGen mesh it
+finer (40,445 instead of 23,868 tets on the coarse cylinder-stretch, so every FEM solve of the
+node tests and the demo took 1.7 times as long).
 """
 
-FAST_DESIGN_OVERRIDES = ["frame.thickness=2.5e-3", "frame.offset=2e-3", "frame.edge_length=10e-3",
-                         "optimize.max_iterations=1", "optimize.hausdorff_samples=2000"]
+FAST_DESIGN_OVERRIDES = ["frame.edge_length=10e-3", "optimize.max_iterations=1", "optimize.hausdorff_samples=2000"]

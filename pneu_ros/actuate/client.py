@@ -43,6 +43,11 @@ from .protocol import (
 from .transport import LinkReset, Transport
 
 
+# wait_vented gives up after this many times its timeout on the wall clock, whatever the device's
+# clock says (a simulated board on a loaded machine runs slower than the wall, not this much).
+WALL_PATIENCE = 10.0
+
+
 class CommandRefused(RefusedError):
     """The device answered NACK; ``reason`` is a :data:`Reason` code, ``detail`` its detail byte."""
 
@@ -175,18 +180,24 @@ class ValveArrayClient:
 
         After a VENT this takes up to ``full_vent_ms``; after a reset the firmware counts the
         budget as spent until its boot vent has run that long. The polls feed the heartbeat
-        watchdog meanwhile. Raises HardwareError after ``timeout_s`` s (wall clock), for
-        example when nothing vents.
+        watchdog meanwhile. Raises HardwareError after ``timeout_s`` s on the device's clock (its
+        uptime: the vent runs on that clock, and a simulated board on a busy machine runs slower
+        than the wall), or after ``WALL_PATIENCE`` times that on the wall clock (a device whose
+        clock stands still).
         """
-        deadline = time.monotonic() + timeout_s
+        wall_deadline = time.monotonic() + WALL_PATIENCE * timeout_s
+        first_uptime: int | None = None
         while True:
             status = self.status()
             spent = [c.budget_used_ms for i, c in enumerate(status.chambers) if chambers is None or i in chambers]
             if not any(spent):
                 return status
-            if time.monotonic() > deadline:
-                raise HardwareError(f"vent: after {timeout_s:.1f} s the device still reports inflate time since "
-                                    f"its last full vent ({spent} ms per chamber)")
+            if first_uptime is None:
+                first_uptime = status.uptime_ms
+            device_s = ((status.uptime_ms - first_uptime) % 2**32) / 1000.0  # uptime is a wrapping uint32
+            if device_s > timeout_s or time.monotonic() > wall_deadline:
+                raise HardwareError(f"vent: after {device_s:.1f} s on the device's clock the device still reports "
+                                    f"inflate time since its last full vent ({spent} ms per chamber)")
             time.sleep(poll_s)
 
     # -------------------------------------------------------------- background heartbeat

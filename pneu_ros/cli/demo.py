@@ -35,7 +35,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--hold", type=float, default=1.5, metavar="S", help="seconds each pose is held (default 1.5)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="design configuration override, e.g. optimize.max_iterations=10 (repeatable)")
+    p.add_argument("--ros-domain", type=int, default=None, metavar="N",
+                   help=f"ROS domain of the demo's graph, {MIN_DOMAIN}..{MAX_DOMAIN} (default: one picked from the "
+                        "process id; never the default domain 0, so that the demo drives no one's robot)")
     p.set_defaults(func=run)
+
+
+# ROS domain ids that are safe on Linux without port clashes (0 excluded: the default domain).
+MIN_DOMAIN, MAX_DOMAIN = 1, 101
 
 
 class _Clock:
@@ -61,6 +68,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--scene: {args.scene!r} is not one of {', '.join(SCENE_NAMES)}")
     if not args.hold > 0:
         raise InputError(f"--hold: must be > 0 s, got {args.hold}")
+    if args.ros_domain is not None and not MIN_DOMAIN <= args.ros_domain <= MAX_DOMAIN:
+        raise InputError(f"--ros-domain: must be in {MIN_DOMAIN}..{MAX_DOMAIN}, got {args.ros_domain}")
     config = load_design_config(overrides=args.overrides)
     out = Path(args.output).resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -84,7 +93,8 @@ def run(args: argparse.Namespace) -> int:
     say(f"fabrication: {fabrication.summary_line()}")
 
     sequence_path = write_demo_sequence(names, args.hold, out / "sequence.yaml")
-    run_result = drive_graph(bundle, sequence_path, n_steps=2 * len(names), hold=args.hold, out=out, say=say)
+    run_result = drive_graph(bundle, sequence_path, n_steps=2 * len(names), hold=args.hold, out=out, say=say,
+                             domain=args.ros_domain)
     say(f"sequence done: {run_result['commands']} valve command(s), {run_result['pin_changes']} valve pin change(s), "
         f"{run_result['surfaces']} predicted surface(s)")
 
@@ -125,8 +135,9 @@ def write_demo_sequence(target_names: list[str], hold: float, path: Path) -> Pat
 
 
 def drive_graph(bundle: Path, sequence: Path, n_steps: int, hold: float, out: Path,
-                say: Callable[[str], None]) -> dict[str, int]:
-    """Run the four nodes against the firmware in simavr, play ``sequence`` once, record a bag."""
+                say: Callable[[str], None], domain: int | None = None) -> dict[str, int]:
+    """Run the four nodes against the firmware in simavr on ROS ``domain`` (None: one from the
+    process id), play ``sequence`` once, record a bag."""
     import os
     import shutil
     import signal
@@ -143,7 +154,8 @@ def drive_graph(bundle: Path, sequence: Path, n_steps: int, hold: float, out: Pa
     if bag.exists():
         shutil.rmtree(bag)
     logs.mkdir(parents=True, exist_ok=True)
-    domain = os.getpid() % 90 + 10  # not the default domain: the demo must not drive someone's robot
+    if domain is None:
+        domain = os.getpid() % 90 + 10  # not the default domain: the demo must not drive someone's robot
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     overrides: dict[str, dict[str, Any]] = {
         "design_node": {"bundle_path": str(bundle)}, "simulation_node": {"bundle_path": str(bundle)},

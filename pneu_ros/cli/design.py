@@ -33,6 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 
 def run(args: argparse.Namespace) -> int:
     import sys
+    import time
     from pathlib import Path
 
     from ..config import load_design_config
@@ -53,8 +54,20 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"--max-volume: must be > 0, got {args.max_volume}")
         max_volume = args.max_volume * length_scale(args.units) ** 3
 
+    progress = None
+    if not args.quiet and not sys.stderr.isatty():
+        # No progress bar in a log file: one line per accepted iteration instead, so that a run
+        # of an hour shows how it is going.
+        started = time.perf_counter()
+
+        def progress(stage: str, iteration: int, objective: float, hausdorff: float) -> None:
+            if iteration == 0:
+                return  # a stage starts; `say` already names it when it ends
+            say(f"{stage}: iteration {iteration}, objective {objective:.4e}, largest Hausdorff "
+                f"{hausdorff:.3e} ({time.perf_counter() - started:.0f} s)")
+
     content = run_design_pipeline(rest_v, rest_f, targets, names, args.output, config, max_volume=max_volume,
-                                  mode=args.mode, quiet=args.quiet, log=say)
+                                  mode=args.mode, quiet=args.quiet, log=say, progress=progress)
     table = content["table1"]
     print(f"{Path(args.output)}: {table['n_chamber']} chamber(s), {table['n_var_mat']} material groups, "
           f"{table['n_iteration']} iterations, {table['seconds']:.1f} s, Hausdorff "

@@ -93,6 +93,7 @@ class ValveDriverNode(LifecycleNode):
         self._superseded: PoseDriver | None = None
         self._active = False
         self._vent_error: str | None = None
+        self._configure_error = ""
         self._last_rtt = 0.0
         self._last_ack = 0.0
         self._group = MutuallyExclusiveCallbackGroup()
@@ -113,7 +114,8 @@ class ValveDriverNode(LifecycleNode):
         self._curves_service_seen: float | None = None  # time.monotonic() it was first seen
         if self.get_parameter("autostart").value:
             if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-                raise PneuError(f"valve_driver_node: configure failed on port {self.get_parameter('port').value!r}")
+                raise PneuError(f"valve_driver_node: configure failed on port {self.get_parameter('port').value!r}: "
+                                f"{self._configure_error or 'see the log'}")
             self.trigger_activate()
 
     # ---------------------------------------------------------------- lifecycle
@@ -159,6 +161,7 @@ class ValveDriverNode(LifecycleNode):
                 self._curves, self._curve_names = load_volume_curves(curves_file, with_names=True)
                 self._curves_from_file = True
         except PneuError as exc:
+            self._configure_error = str(exc)
             self.get_logger().error(f"configure: {exc}")
             return TransitionCallbackReturn.FAILURE
         with self._lock:

@@ -117,3 +117,40 @@ def test_bad_port_and_parameters(tmp_path):
     with pytest.raises(HardwareError, match="no answer to HELLO"):
         ValveArrayClient(loop).hello()
     loop.close()
+
+
+class _SlowClock:
+    """A device clock running at ``rate`` times the wall clock (a simulated board on a busy machine)."""
+
+    def __init__(self, rate: float) -> None:
+        self.rate = rate
+        self.start = time.monotonic()
+
+    def __call__(self) -> float:
+        return self.rate * (time.monotonic() - self.start)
+
+
+def test_wait_vented_counts_the_devices_clock_not_the_walls():
+    from pneu_ros.actuate.transport import EmulatorTransport
+
+    # The boot vent runs full_vent_ms (1.5 s) on the device's clock: 7.5 s of wall time at a fifth
+    # of real time, more than a 4 s timeout on the wall would allow.
+    client = ValveArrayClient(EmulatorTransport(DeviceEmulator(), _SlowClock(0.2)))
+    client.connect()
+    started = time.monotonic()
+    status = client.wait_vented(timeout_s=4.0, poll_s=0.05)
+    assert not any(c.budget_used_ms for c in status.chambers)
+    assert time.monotonic() - started > 4.0
+
+
+def test_wait_vented_gives_up_on_a_device_whose_clock_stands_still(monkeypatch):
+    from pneu_ros.actuate import client as client_module
+    from pneu_ros.actuate.transport import EmulatorTransport
+
+    monkeypatch.setattr(client_module, "WALL_PATIENCE", 3.0)
+    client = ValveArrayClient(EmulatorTransport(DeviceEmulator(), _SlowClock(0.0)))
+    client.connect()
+    started = time.monotonic()
+    with pytest.raises(HardwareError, match=r"after 0\.0 s on the device's clock"):
+        client.wait_vented(timeout_s=0.3, poll_s=0.05)
+    assert 0.8 < time.monotonic() - started < 3.0

@@ -10,13 +10,14 @@ from pathlib import Path
 
 from pneu_ros.actuate.simulator import interlock_violations, read_pin_log
 from pneu_ros.bags import deserialize, read_bag
+from ros_domains import worker_domains
 from fast_design import FAST_DESIGN_OVERRIDES as FAST
 
 
 def test_demo_designs_fabricates_drives_records_and_draws(tmp_path):
     out = tmp_path / "demo"
     args = [str(Path(sys.executable).parent / "pneu"), "demo", "--scene", "cylinder-stretch", "--hold", "0.6",
-            "-o", str(out)]
+            "-o", str(out), "--ros-domain", str(worker_domains()[-1])]
     for override in FAST:
         args += ["--set", override]
     run = subprocess.run(args, capture_output=True, text=True, timeout=900)

@@ -20,11 +20,13 @@ from pneu_ros.design.scenes import make_scene, write_scene_surfaces
 
 rclpy = pytest.importorskip("rclpy")  # CI turns a skip into a failure
 from rclpy.node import Node  # noqa: E402
+from ros_domains import worker_domains  # noqa: E402
 from fast_design import FAST_DESIGN_OVERRIDES as FAST  # noqa: E402
 from pneu_ros.nodes.qos import SERVICE_SETTLE_S  # noqa: E402  (needs rclpy)
 
 VENV_BIN = Path(sys.executable).parent
-_domains = itertools.count((os.getpid() * 7) % 60 + 1)
+# The last of this worker's domains is the demo test's (tests/cli/test_demo.py); the rest cycle.
+_domains = itertools.cycle(worker_domains()[:-1])
 
 
 class RosHarness:

@@ -140,7 +140,9 @@ def test_valve_driver_takes_its_curves_from_the_simulation_node(ros, bundle_dir)
     """The whole graph on a real design, with the emulated valve array: a scripted sequence."""
     bundle = load_design_bundle(bundle_dir)
     ros.start("design_node", parameters={"bundle_path": str(bundle_dir)})
-    ros.start("simulation_node", parameters={"bundle_path": str(bundle_dir)})
+    # Five samples per V(p) curve, the sweep the test above asks for (and caches in the bundle):
+    # the driver's use of the curves is tested here, not their resolution.
+    ros.start("simulation_node", parameters={"bundle_path": str(bundle_dir), "curve_samples": 5})
     # The emulated tank is regulated just above the design's highest pressure (the driver refuses
     # a target above its supply).
     supply = 1.25 * float(bundle.pressures.max())

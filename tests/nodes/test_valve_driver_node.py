@@ -148,7 +148,12 @@ def test_soak_pose_steps_none_lost_or_reordered(ros, tmp_path):
     # protocol sequence numbers (8 bit, shared with heartbeats and status polls) only advance.
     cycle = [0, 1, -1]
     offset = cycle.index(commands[0].target_index)
-    assert [c.target_index for c in commands[:SOAK_STEPS]] == [cycle[(k + offset) % 3] for k in range(SOAK_STEPS)]
+    played = [c.target_index for c in commands[:SOAK_STEPS]]
+    expected = [cycle[(k + offset) % 3] for k in range(SOAK_STEPS)]
+    first_gap = next((k for k, (a, b) in enumerate(zip(played, expected, strict=True)) if a != b), None)
+    # On a failure the driver's log says whether the step was refused (it logs an error) or lost.
+    assert first_gap is None, (first_gap, played[max(0, (first_gap or 0) - 3):(first_gap or 0) + 3],
+                               ros.log_of(driver)[-3000:], ros.log_of(sequencer)[-2000:])
     gaps = [(b.seq - a.seq) % 256 for a, b in zip(commands[:SOAK_STEPS], commands[1:SOAK_STEPS], strict=False)]
     assert all(1 <= g <= 32 for g in gaps), sorted(set(gaps))
     assert all(list(c.actions) == [ValveCommand.EXHAUST] * 2 for c in commands[:SOAK_STEPS] if c.target_index == -1)
