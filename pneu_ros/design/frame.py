@@ -205,6 +205,11 @@ class FrameStructure:
         write_text_atomic(path, "\n".join(lines) + "\n")
 
 
+# Frame layer remeshes tried before a chamber's layer is refused, each with edges this much shorter.
+LAYER_ATTEMPTS = 3
+LAYER_EDGE_SHRINK = 0.75
+
+
 def offset_normals(vertices: np.ndarray, faces: np.ndarray, params: FrameParams) -> np.ndarray:
     """The vertex normals that the quad vertices are offset along (smoothed)."""
     return smoothed_vertex_normals(vertices, faces, params.normal_smoothing_iterations)
@@ -226,16 +231,27 @@ def chamber_layer(vertices: np.ndarray, faces: np.ndarray, params: FrameParams, 
     edge = min(2.0 * gap, 2.0 * params.thickness)
     if params.surface_edge_length > 0:
         edge = min(edge, params.surface_edge_length)
-    inner, outer = frame_layer(vertices, faces, params.offset, params.thickness, edge)
-    combined_v = np.vstack([vertices, inner[0], outer[0]])
-    combined_f = np.vstack([faces, inner[1] + len(vertices), outer[1] + len(vertices) + len(inner[0])])
-    try:
-        check_no_self_intersection(combined_v, combined_f, name)
-    except InputError as exc:
-        raise RefusedError(f"{name}: the frame layer surfaces at {(params.offset - params.thickness / 2) * 1e3:g} "
-                           f"and {(params.offset + params.thickness / 2) * 1e3:g} mm intersect the chamber or "
-                           f"each other ({exc})") from None
-    return inner, outer
+    # Where the chamber is curved tightly (the top of a chamber under a rigid cap), a remeshed
+    # layer triangle can still cut the next surface; finer triangles follow the level set closer
+    # (the coarse heart, and the coarse four-chamber cylinder with chambers.max_tet_volume = 1e-8
+    # and descriptor_margin = 0, were refused for one crossing triangle; with the retries both
+    # frames are built).
+    failure: InputError | None = None
+    for attempt in range(LAYER_ATTEMPTS):
+        inner, outer = frame_layer(vertices, faces, params.offset, params.thickness,
+                                   edge * LAYER_EDGE_SHRINK ** attempt)
+        combined_v = np.vstack([vertices, inner[0], outer[0]])
+        combined_f = np.vstack([faces, inner[1] + len(vertices), outer[1] + len(vertices) + len(inner[0])])
+        try:
+            check_no_self_intersection(combined_v, combined_f, name)
+        except InputError as exc:
+            failure = exc
+            continue
+        return inner, outer
+    retried = f", also with {LAYER_ATTEMPTS - 1} finer remeshes" if LAYER_ATTEMPTS > 1 else ""
+    raise RefusedError(f"{name}: the frame layer surfaces at {(params.offset - params.thickness / 2) * 1e3:g} "
+                       f"and {(params.offset + params.thickness / 2) * 1e3:g} mm intersect the chamber or "
+                       f"each other{retried} ({failure})")
 
 
 def chamber_deformation_gradients(tet_vertices: np.ndarray, tets: np.ndarray, deformed: Sequence[np.ndarray],

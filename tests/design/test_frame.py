@@ -189,3 +189,43 @@ def test_remesh_improves_triangles_and_stays_on_the_surface() -> None:
     assert abs(after.volume / mesh.volume - 1) < 0.02
     edges = after.edges_unique_length
     assert 1.5 * MM < np.median(edges) < 2.5 * MM
+
+
+def test_a_crossing_layer_is_remeshed_finer_before_it_is_refused(monkeypatch) -> None:
+    """The frame layer of a chamber is retried with shorter triangles when TetGen finds a crossing
+    (the coarse heart's chamber 0 needed it), and refused in one line only when every try fails."""
+    import pneu_ros.mesh as mesh_module
+    from pneu_ros.design import frame as frame_module
+    from pneu_ros.errors import RefusedError
+    from pneu_ros.mesh.primitives import sphere_surface
+
+    vertices, faces = sphere_surface(8e-3, 3)
+    params = FrameParams()
+    edges: list[float] = []
+    real_layer = frame_module.frame_layer
+
+    def recording_layer(v, f, offset, thickness, edge):  # type: ignore[no-untyped-def]
+        edges.append(edge)
+        return real_layer(v, f, offset, thickness, edge)
+
+    calls = {"n": 0}
+
+    def crossing_once(v, f, name):  # type: ignore[no-untyped-def]
+        calls["n"] += 1
+        if calls["n"] == 1:
+            raise InputError(f"{name}: the surface intersects itself (1 triangles involved)")
+
+    monkeypatch.setattr(frame_module, "frame_layer", recording_layer)
+    monkeypatch.setattr(mesh_module, "check_no_self_intersection", crossing_once)
+    inner, outer = frame_module.chamber_layer(vertices, faces, params, "chamber 0")
+    assert len(edges) == 2 and edges[1] == pytest.approx(frame_module.LAYER_EDGE_SHRINK * edges[0])
+    assert len(inner[1]) > 0 and len(outer[1]) > 0
+
+    def always_crossing(v, f, name):  # type: ignore[no-untyped-def]
+        raise InputError(f"{name}: the surface intersects itself (1 triangles involved)")
+
+    monkeypatch.setattr(mesh_module, "check_no_self_intersection", always_crossing)
+    edges.clear()
+    with pytest.raises(RefusedError, match=r"chamber 0: the frame layer surfaces .* also with 2 finer remeshes"):
+        frame_module.chamber_layer(vertices, faces, params, "chamber 0")
+    assert len(edges) == frame_module.LAYER_ATTEMPTS

@@ -55,3 +55,30 @@ def test_designed_pressure_never_exceeds_max_pressure(small_design) -> None:
     assert max(pressures) <= params.max_pressure * (1 + 1e-12)
     assert result.pressures[0, 0] == np.float64(params.max_pressure)
     assert result.hausdorff[0] > 1e-3
+
+
+def test_two_targets_of_a_known_two_chamber_design_are_recovered_to_1e_3(small_two_chamber_design) -> None:
+    """Issue 18: a known design simulated at two pressure sets (the lower chamber inflated, then
+    the upper one) gives two targets; one design with one set of materials reaches both."""
+    design, fixed = small_two_chamber_design
+    params = OptimizeParams(max_iterations=40, hausdorff_samples=4000)
+    problem = design_problem(design, params, fixed=fixed)
+    objective = PneumaticObjective(problem, params)
+    rng = np.random.default_rng(11)
+    # Softer shells than the one-chamber test's: the upper chamber sits under the rigid cap and
+    # would move the surface by less than 5e-3 of the diagonal.
+    true_logits = rng.uniform(-6.0, -2.0, size=objective.n_groups)
+    true_pressures = np.array([[0.5, 0.0], [0.0, 0.5]])  # p / E_soft per target and chamber
+    known = objective.solve_state(true_logits, true_pressures, np.tile(np.eye(3), (2, 1, 1)), np.zeros((2, 3)))
+    assert known is not None
+    targets = tuple(e.x[: problem.n_outer] for e in known.equilibria)
+    rest = design.mesh.vertices[: problem.n_outer]
+    assert all(np.linalg.norm(t - rest, axis=1).max() > 5e-3 * objective.length for t in targets)
+    assert np.linalg.norm(targets[0] - targets[1], axis=1).max() > 5e-3 * objective.length  # two poses
+    problem = dataclasses.replace(problem, targets=targets)
+    result = optimize_problem(problem, params, quiet=True)
+    assert min(result.log[0]["hausdorff"]) > 5e-3
+    assert max(result.hausdorff) <= 1e-3, result.hausdorff
+    # Each target is reached by inflating its own chamber.
+    pressures = result.pressures / params.youngs_modulus_soft
+    assert pressures[0, 0] > 4 * pressures[0, 1] and pressures[1, 1] > 4 * pressures[1, 0], pressures
