@@ -5,15 +5,15 @@ from __future__ import annotations
 
 import os
 
-# ROS domain ids safe on Linux are 1..101 (0 is everyone's default); the workers split them.
-_FIRST_DOMAIN, _LAST_DOMAIN = 1, 100
+from pneu_ros.cli.demo import MAX_DOMAIN, MIN_DOMAIN
 
 
 def worker_domains() -> range:
-    """The ROS domain ids this pytest process may use (all of them without xdist)."""
+    """The ROS domain ids this pytest process may use: its share of the ids safe on Linux (all
+    of them without xdist)."""
     worker = os.environ.get("PYTEST_XDIST_WORKER", "")
-    count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1") or 1)
-    index = int(worker[2:]) if worker.startswith("gw") else 0
-    span = (_LAST_DOMAIN - _FIRST_DOMAIN + 1) // max(count, 1)
-    first = _FIRST_DOMAIN + span * (index % max(count, 1))
+    count = max(int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1") or 1), 1)
+    index = int(worker[2:]) % count if worker.startswith("gw") else 0
+    span = (MAX_DOMAIN - MIN_DOMAIN + 1) // count
+    first = MIN_DOMAIN + span * index
     return range(first, first + span)
