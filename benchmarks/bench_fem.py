@@ -24,15 +24,18 @@ import time
 
 import numpy as np
 
-from pneu_ros.fem import ElasticModel, EquilibriumSolver, FemParams, backend_name, lame_parameters
+from pneu_ros.fem import ElasticModel, EquilibriumSolver, FemParams, backend_name, elastic_model, lame_parameters
 from pneu_ros.mesh import TetMesh, cylinder_surface, tetrahedralize
 
 YOUNGS = 5.0e5  # Pa
 POISSON = 0.45
 PRESSURE = 5.0e4  # Pa gauge
 # (element, ν) per row: the paper's tet at the old design ν, then both at the palette's ν.
-ELEMENTS = ("linear", "nodal_pressure", "nodal_pressure_star")
-VARIANTS = (("linear", 0.45), ("linear", 0.49), ("nodal_pressure", 0.49), ("nodal_pressure_star", 0.49))
+ELEMENTS = ("linear", "nodal_pressure", "nodal_pressure_star", "quadratic_mean_dilatation")
+VARIANTS = (("linear", 0.45), ("linear", 0.49), ("nodal_pressure", 0.49), ("nodal_pressure_star", 0.49),
+            ("quadratic", 0.49), ("quadratic_mean_dilatation", 0.49))
+# Elements the scikit-fem peer writes too: the same energy with its P1 or P2 basis.
+PEER_ELEMENTS = {"linear": "P1", "quadratic": "P2"}
 TOLERANCE = 1e-8
 
 # (label, surface edge length m, max tet volume m^3): about the paper's cylinders.
@@ -55,7 +58,7 @@ def solve_ours(mesh: TetMesh, chamber: np.ndarray, fixed: np.ndarray, repeats: i
     best = None
     for _ in range(repeats):
         start = time.perf_counter()
-        model = ElasticModel(mesh, YOUNGS, poisson, element=element)
+        model = elastic_model(mesh, YOUNGS, poisson, element=element)
         solver = EquilibriumSolver(model, [chamber], fixed)
         setup = time.perf_counter() - start
         result = solver.solve([PRESSURE], params=FemParams(newton_tolerance=TOLERANCE))
@@ -66,20 +69,25 @@ def solve_ours(mesh: TetMesh, chamber: np.ndarray, fixed: np.ndarray, repeats: i
 
 
 def solve_scikit_fem(mesh: TetMesh, chamber: np.ndarray, fixed: np.ndarray,  # type: ignore[no-untyped-def]
-                     poisson: float = POISSON):
-    """Newton with scikit-fem assembly and its default solver; returns (x, iterations, seconds)."""
-    from skfem import (Basis, BilinearForm, ElementTetP1, ElementVector, FacetBasis, LinearForm, MeshTet,
-                       condense, solve)
+                     poisson: float = POISSON, basis_order: str = "P1"):
+    """Newton with scikit-fem assembly and its default solver; returns (x, iterations, seconds).
+
+    ``basis_order`` "P2" uses its quadratic tets with the full 4-point rule (the energy of our
+    ``quadratic`` element; our default quadratic one integrates the volumetric part once per
+    tet, so the two differ by their discretization only)."""
+    from skfem import (Basis, BilinearForm, ElementTetP1, ElementTetP2, ElementVector, FacetBasis, LinearForm,
+                       MeshTet, condense, solve)
     from skfem.helpers import ddot, det, grad, inv, mul, transpose
 
     start = time.perf_counter()
     mu, lam = (float(v) for v in lame_parameters(YOUNGS, poisson, "paper"))
     skmesh = MeshTet(mesh.vertices.T.copy(), mesh.tets.T.copy())
-    element = ElementVector(ElementTetP1())
-    basis = Basis(skmesh, element, intorder=1)
+    quadratic = basis_order == "P2"
+    element = ElementVector(ElementTetP2() if quadratic else ElementTetP1())
+    basis = Basis(skmesh, element, intorder=2 if quadratic else 1)
     facet_index = {tuple(f): k for k, f in enumerate(np.sort(skmesh.facets.T, axis=1).tolist())}
     chamber_facets = np.array([facet_index[tuple(sorted(f))] for f in chamber.tolist()])
-    facet_basis = FacetBasis(skmesh, element, facets=chamber_facets, intorder=2)
+    facet_basis = FacetBasis(skmesh, element, facets=chamber_facets, intorder=4 if quadratic else 2)
     identity = np.eye(3)[:, :, None, None]
 
     def kinematics(w):  # type: ignore[no-untyped-def]
@@ -116,6 +124,9 @@ def solve_scikit_fem(mesh: TetMesh, chamber: np.ndarray, fixed: np.ndarray,  # t
 
     nodal = basis.nodal_dofs  # (3, n_vertices)
     fixed_dofs = nodal[:, fixed].ravel()
+    if quadratic:  # the edge dofs of edges with both ends held
+        fixed_edges = np.all(fixed[skmesh.edges], axis=0)
+        fixed_dofs = np.concatenate([fixed_dofs, basis.edge_dofs[:, fixed_edges].ravel()])
     free = np.setdiff1d(np.arange(basis.N), fixed_dofs)
     u = np.zeros(basis.N)
     reference = None
@@ -178,7 +189,8 @@ def machine() -> str:
     return f"{os.cpu_count()} cores, {model}, Python {platform.python_version()}, sparse solver {backend_name()} ({blas})"
 
 
-def sphere_accuracy(subdivisions: int = 4, max_volume: float = 3.5e-8) -> None:
+def sphere_accuracy(subdivisions: int = 4, max_volume: float | None = 3.5e-8,
+                    elements: tuple[str, ...] = ELEMENTS[:3]) -> None:
     """Relative error of the cavity's volume change against the radial 1-D reference, per element and ν."""
     import sys
     from pathlib import Path
@@ -198,26 +210,38 @@ def sphere_accuracy(subdivisions: int = 4, max_volume: float = 3.5e-8) -> None:
     print(f"\nThick sphere (R {outer * 1e3:g} mm, cavity {inner * 1e3:g} mm, E {youngs:g} Pa, {pressure:g} Pa gauge), "
           f"{mesh.n_tets} tets, {mesh.n_vertices} vertices: error of the cavity's relative volume change "
           "against the radial 1-D solve (solve time in s)\n")
-    print("| ν | " + " | ".join(ELEMENTS) + " |")
-    print("|---|---|---|---|")
+    print("| ν | " + " | ".join(elements) + " |")
+    print("|---|" + "---|" * len(elements))
     for nu in (0.3, 0.45, 0.49):
         mu, lam = lame_parameters(youngs, nu, "paper")
         radius = inflate_sphere(inner, outer, pressure, float(mu), float(lam))
         reference = (radius**3 - inner**3) / inner**3
         cells = []
-        for element in ELEMENTS:
+        for element in elements:
             start = time.perf_counter()
-            result = solve_equilibrium(ElasticModel(mesh, youngs, nu, element=element), [chamber], [pressure])
+            result = solve_equilibrium(elastic_model(mesh, youngs, nu, element=element), [chamber], [pressure])
             change = (result.chamber_volumes[0] - rest) / rest
-            cells.append(f"{100 * (change - reference) / reference:+.1f} % ({time.perf_counter() - start:.1f})")
-        print(f"| {nu} | {' | '.join(cells)} |")
+            cells.append(f"{100 * (change - reference) / reference:+.2f} % ({time.perf_counter() - start:.1f})")
+        print(f"| {nu} | {' | '.join(cells)} |", flush=True)
+
+
+def sphere_tables() -> None:
+    """The sphere at 30k tets with the one-F elements, then on coarser meshes with the P2 ones,
+    where a P2 solve costs about what the others cost at 30k tets."""
+    sphere_accuracy()
+    for subdivisions in (2, 3):
+        sphere_accuracy(subdivisions, None, ("nodal_pressure", "quadratic", "quadratic_mean_dilatation"))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="skip the scikit-fem peer on the 63k mesh")
+    parser.add_argument("--sphere-only", action="store_true", help="only the thick-sphere accuracy tables")
     args = parser.parse_args()
     print(f"Machine: {machine()}; load average at start {os.getloadavg()[0]:.1f}")
+    if args.sphere_only:
+        sphere_tables()
+        return
     print(f"Material E = {YOUNGS:g} Pa, paper lambda; chamber pressure {PRESSURE:g} Pa; "
           f"bottom cap fixed; tolerance {TOLERANCE:g} (relative force residual). Ours: best of 3 cold "
           "solves; peer (linear element only, the same energy): one; assembly: energy + gradient + "
@@ -228,12 +252,17 @@ def main() -> None:
     for label, edge, max_volume in MESHES:
         mesh, chamber, fixed = build_mesh(edge, max_volume)
         for element, poisson in VARIANTS:
-            result, setup, ours = solve_ours(mesh, chamber, fixed, element=element, poisson=poisson)
-            throughput = assembly_throughput(mesh, element=element, poisson=poisson)
-            if element != "linear" or (args.quick and label != MESHES[0][0]):
+            quadratic = element.startswith("quadratic")
+            if quadratic and label != MESHES[0][0]:
+                continue  # P2 on the 63k mesh is about 300k nodes: a reference, not a row to time
+            result, setup, ours = solve_ours(mesh, chamber, fixed, repeats=1 if quadratic else 3,
+                                             element=element, poisson=poisson)
+            throughput = (assembly_throughput(mesh, element=element, poisson=poisson)
+                          if element in ELEMENTS[:3] else (np.nan, np.nan))
+            if element not in PEER_ELEMENTS or (args.quick and label != MESHES[0][0]):
                 peer_cells = "not run | | | "
             else:
-                x_peer, peer_iterations, peer = solve_scikit_fem(mesh, chamber, fixed, poisson)
+                x_peer, peer_iterations, peer = solve_scikit_fem(mesh, chamber, fixed, poisson, PEER_ELEMENTS[element])
                 displacement = np.linalg.norm(result.x - mesh.vertices, axis=1).max()
                 difference = np.linalg.norm(result.x - x_peer, axis=1).max() / displacement
                 peer_cells = f"{peer:.2f} | {peer_iterations} | {peer / ours:.1f}x | {difference:.1e}"
@@ -241,7 +270,7 @@ def main() -> None:
                   f"| {setup:.2f} + {ours - setup:.2f} = {ours:.2f} "
                   f"| {result.newton_iterations}{'' if result.converged else ' (not converged)'} | {peer_cells} "
                   f"| {throughput[0]:,.0f} / {throughput[1]:,.0f} |")
-    sphere_accuracy()
+    sphere_tables()
     print(f"\nLoad average at the end: {os.getloadavg()[0]:.1f}")
 
 

@@ -43,8 +43,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
                    help="Young's modulus, Pa (default 5e5)")
     p.add_argument("--nu", type=float, default=None, dest="poisson_ratio", metavar="V",
                    help="Poisson's ratio in (-1, 0.5) (default: fem.poisson_ratio of design.yaml)")
-    p.add_argument("--element", default=None, choices=("nodal_pressure", "nodal_pressure_star", "linear"),
-                   help="tet element (default: fem.element of design.yaml, nodal_pressure; linear is the paper's)")
+    p.add_argument("--element", default=None,
+                   choices=("nodal_pressure", "nodal_pressure_star", "linear", "quadratic_mean_dilatation", "quadratic"),
+                   help="tet element (default: fem.element of design.yaml, nodal_pressure; linear is the paper's; "
+                        "the quadratic ones are the accurate reference, about 10x slower on the same mesh)")
     p.add_argument("--units", default="mm", choices=("mm", "m"), help="length unit of files and --fix (default mm)")
     p.add_argument("--max-volume", type=float, default=None, metavar="V",
                    help="TetGen maximum tet volume, in --units cubed (surface input only)")
@@ -178,7 +180,7 @@ def _volume(x: NDArray[np.float64], faces: NDArray[np.int64]) -> float:
 def run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     from ..config import load_design_config
-    from ..fem import ElasticModel, FemParams, solve_equilibrium
+    from ..fem import FemParams, elastic_model, solve_equilibrium
     from ..mesh import TetMesh, write_surface, write_tet_mesh
     from ..units import length_scale
 
@@ -208,7 +210,7 @@ def run(args: argparse.Namespace) -> int:
         if fixed.all():
             raise InputError(f"--fix {args.fix!r}: selects every vertex; nothing left to move")
 
-    model = ElasticModel(mesh, args.youngs_modulus, nu, lame=params.lame, element=params.element)
+    model = elastic_model(mesh, args.youngs_modulus, nu, lame=params.lame, element=params.element)
     result = solve_equilibrium(model, chambers, pressures, fixed=fixed, params=params)
     rest = mesh.vertices
     report = {

@@ -1,6 +1,7 @@
 """Pneumatic FEM core: Neo-Hookean tets, chamber pressure, Newton equilibrium (SI units).
 
-Main names: :class:`ElasticModel`, :func:`solve_equilibrium` / :class:`EquilibriumSolver`,
+Main names: :class:`ElasticModel` (linear and nodal-pressure tets), :class:`QuadraticModel`
+(P2 tets for forward solves), :func:`elastic_model`, :func:`solve_equilibrium` / :class:`EquilibriumSolver`,
 :func:`solve_boundary_driven`, :func:`chamber_volume` (+ gradient, Hessian),
 :class:`SparseSPDSolver`, :func:`backend_name`, :class:`FemParams`.
 """
@@ -12,9 +13,10 @@ from .linear_solvers import NotPositiveDefiniteError, SparseSPDSolver, backend_n
 from .params import FemParams
 from .pneumatic import (chamber_volume, chamber_volume_gradient, chamber_volume_hessian, check_chamber_faces,
                         signed_chamber_volume)
+from .quadratic import QuadraticModel, QuadraticTetMesh, elastic_model
 
 __all__ = [
-    "BoundaryDrivenSolver", "ElasticModel", "EquilibriumResult", "EquilibriumSolver", "FemParams", "NotPositiveDefiniteError",
+    "BoundaryDrivenSolver", "ElasticModel", "QuadraticModel", "QuadraticTetMesh", "elastic_model", "EquilibriumResult", "EquilibriumSolver", "FemParams", "NotPositiveDefiniteError",
     "SparseSPDSolver", "backend_name", "chamber_volume", "chamber_volume_gradient", "chamber_volume_hessian",
     "check_chamber_faces", "graph_laplacian", "lame_parameters", "laplacian_guess", "rigid_align", "rigid_support_dofs", "signed_chamber_volume",
     "solve_boundary_driven", "solve_equilibrium", "untangle",

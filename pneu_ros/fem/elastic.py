@@ -74,6 +74,8 @@ _ALL_PAIRS = (np.repeat(np.arange(4), 4), np.tile(np.arange(4), 4))
 HESSIAN_CHUNK = 2048
 LAME_OPTIONS = ("paper", "standard")
 ELEMENTS = ("nodal_pressure", "nodal_pressure_star", "linear")
+# Quadratic tets (pneu_ros.fem.quadratic): forward solves only, not the optimizer's loop.
+QUADRATIC_ELEMENTS = ("quadratic_mean_dilatation", "quadratic")
 # Share α of λ the nodal-pressure element keeps per tet (see the module docstring).
 NODAL_STABILIZATION = 0.02
 
@@ -105,6 +107,18 @@ def lame_poisson_derivatives(poisson_ratio: ArrayLike, lame: str = "paper"
     else:
         raise InputError(f"lame: {lame!r} is not one of {', '.join(LAME_OPTIONS)}")
     return d_mu, d_lam
+
+
+def per_tet_material(youngs_modulus: ArrayLike, poisson_ratio: ArrayLike, n_tets: int
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(E (m,) Pa, ν (m,))`` from scalars or per-tet arrays; InputError unless E > 0 and ν in (-1, 0.5)."""
+    e = np.broadcast_to(np.asarray(youngs_modulus, dtype=np.float64), (n_tets,)).copy()
+    if not np.all(np.isfinite(e)) or not np.all(e > 0):
+        raise InputError(f"youngs_modulus: must be finite and > 0 Pa, got minimum {e.min()}")
+    nu = np.broadcast_to(np.asarray(poisson_ratio, dtype=np.float64), (n_tets,)).copy()
+    if not np.all((nu > -1.0) & (nu < 0.5)):
+        raise InputError(f"poisson_ratio: must lie in (-1, 0.5), got range [{nu.min()}, {nu.max()}]")
+    return e, nu
 
 
 def _det3(f: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -247,6 +261,9 @@ class ElasticModel:
     def __init__(self, mesh: TetMesh, youngs_modulus: ArrayLike, poisson_ratio: ArrayLike = 0.49,
                  lame: str = "paper", element: str = "nodal_pressure",
                  stabilization: float = NODAL_STABILIZATION) -> None:
+        if element in QUADRATIC_ELEMENTS:
+            raise InputError(f"fem.element: {element!r} is for single forward solves (pneu simulate, the "
+                             f"fabrication check); this stage needs one of {', '.join(ELEMENTS)}")
         if element not in ELEMENTS:
             raise InputError(f"fem.element: {element!r} is not one of {', '.join(ELEMENTS)}")
         self.mesh = mesh
@@ -274,13 +291,7 @@ class ElasticModel:
 
     # --- material -------------------------------------------------------------------------
     def _set_material(self, youngs_modulus: ArrayLike, poisson_ratio: ArrayLike) -> None:
-        m = self.mesh.n_tets
-        e = np.broadcast_to(np.asarray(youngs_modulus, dtype=np.float64), (m,)).copy()
-        if not np.all(np.isfinite(e)) or not np.all(e > 0):
-            raise InputError(f"youngs_modulus: must be finite and > 0 Pa, got minimum {e.min()}")
-        nu = np.broadcast_to(np.asarray(poisson_ratio, dtype=np.float64), (m,)).copy()
-        if not np.all((nu > -1.0) & (nu < 0.5)):
-            raise InputError(f"poisson_ratio: must lie in (-1, 0.5), got range [{nu.min()}, {nu.max()}]")
+        e, nu = per_tet_material(youngs_modulus, poisson_ratio, self.mesh.n_tets)
         mu_per_e, lambda_per_e = lame_parameters(1.0, nu, self.lame)
         if self.coupling is not None and not np.all(lambda_per_e > 0):
             raise InputError("poisson_ratio: the nodal-pressure element needs lambda > 0 "

@@ -38,6 +38,7 @@ from .elastic import ElasticModel
 from .linear_solvers import NotPositiveDefiniteError, SparseSPDSolver
 from .params import FemParams
 from .pneumatic import chamber_volume, chamber_volume_gradient, check_chamber_faces, element_volume_hessians
+from .quadratic import QuadraticModel, QuadraticTetMesh
 
 # Below this |step * slope| relative to the energy scale, energy differences are round-off
 # and the line search accepts the (non-inverting) step on the strength of the Newton model.
@@ -64,6 +65,8 @@ class EquilibriumResult:
         seconds: wall time of the solve.
         initialization: how the first guess was made (``rest``, ``given``, ``laplacian``,
             ``untangled``, ``load_stepping``).
+        nodes: for quadratic tets, ``(N, 3)`` positions of every node (``x`` holds the
+            mesh vertices only); else None.
     """
 
     x: NDArray[np.float64]
@@ -77,6 +80,7 @@ class EquilibriumResult:
     max_shift: float = 0.0
     seconds: float = 0.0
     initialization: str = "rest"
+    nodes: NDArray[np.float64] | None = None
 
 
 def _norm(vector: NDArray[np.float64]) -> float:
@@ -117,16 +121,30 @@ class EquilibriumSolver:
     implicit-function gradients (paper Appendix A).
 
     Args:
-        model: the elastic model (its mesh defines the dofs).
+        model: the elastic model (its mesh defines the dofs): an :class:`ElasticModel` or a
+            :class:`~pneu_ros.fem.quadratic.QuadraticModel`.
         chamber_faces: per chamber, ``(f, 3) int`` boundary triangles (mesh vertex ids).
         fixed: ``(n,) bool`` mask of vertices held at their initial positions, or None.
         backend: sparse solver backend (None: the best available).
+
+    For quadratic tets the triangles, the mask and ``x0`` of :meth:`solve` are given over the
+    tet mesh's vertices, as for the other elements, and lifted to the P2 nodes here; results
+    give the vertices in ``x`` and every node in ``nodes``.
     """
 
-    def __init__(self, model: ElasticModel, chamber_faces: Sequence[ArrayLike] = (),
+    def __init__(self, model: ElasticModel | QuadraticModel, chamber_faces: Sequence[ArrayLike] = (),
                  fixed: ArrayLike | None = None, backend: str | None = None) -> None:
         self.model = model
         n = model.mesh.n_vertices
+        self.quadratic_mesh = model.mesh if isinstance(model.mesh, QuadraticTetMesh) else None
+        if self.quadratic_mesh is not None:
+            chamber_faces = [self.quadratic_mesh.lift_faces(f) for f in chamber_faces]
+            if fixed is not None:
+                mask = np.asarray(fixed, dtype=bool).reshape(-1)
+                if len(mask) != self.quadratic_mesh.n_corners:
+                    raise InputError(f"fixed: mask has {len(mask)} entries, the mesh "
+                                     f"{self.quadratic_mesh.n_corners} vertices")
+                fixed = self.quadratic_mesh.lift_mask(mask)
         self.chamber_faces = [check_chamber_faces(f, n, f"chamber {k} faces") for k, f in enumerate(chamber_faces)]
         fixed_mask = np.zeros(n, dtype=bool) if fixed is None else np.asarray(fixed, dtype=bool).reshape(-1)
         if len(fixed_mask) != n:
@@ -273,6 +291,8 @@ class EquilibriumSolver:
         p = self._pressures(pressures)
         rest = model.mesh.vertices
         x = (rest.copy() if x0 is None else np.array(x0, dtype=np.float64).reshape(-1, 3))
+        if self.quadratic_mesh is not None and x0 is not None and len(x) == self.quadratic_mesh.n_corners:
+            x = self.quadratic_mesh.lift_positions(x)
         if x.shape != rest.shape:
             raise InputError(f"x0: expected shape {rest.shape}, got {x.shape}")
         if not np.all(model.det_f(x) > 0):
@@ -293,8 +313,11 @@ class EquilibriumSolver:
             x = rigid_align(x, rest)
         volumes = self.chamber_volumes(x)
         energy = model.energy(x)
+        nodes = None
+        if self.quadratic_mesh is not None:
+            nodes, x = x, x[:self.quadratic_mesh.n_corners]
         return EquilibriumResult(
-            x=x, converged=converged, newton_iterations=iterations, residual=residual,
+            x=x, nodes=nodes, converged=converged, newton_iterations=iterations, residual=residual,
             residual_history=tuple(history), chamber_volumes=volumes, energy=energy,
             system_energy=energy - float(p @ volumes) if len(p) else energy, max_shift=max_shift,
             seconds=time.perf_counter() - start,

@@ -17,9 +17,11 @@ class FemParams:
     """Newton solver and material-model settings.
 
     Attributes:
-        element: ``"nodal_pressure"`` (the locking-free average-nodal-pressure tet, default) or
-            ``"linear"`` (the paper's linear tet, which locks near ν = 0.5); see
-            :mod:`pneu_ros.fem.elastic`.
+        element: ``"nodal_pressure"`` (the locking-free average-nodal-pressure tet, default),
+            ``"nodal_pressure_star"`` or ``"linear"`` (the paper's linear tet, which locks near
+            ν = 0.5); see :mod:`pneu_ros.fem.elastic`. The quadratic tets
+            (``"quadratic_mean_dilatation"``, ``"quadratic"``, :mod:`pneu_ros.fem.quadratic`)
+            serve single forward solves; the optimizer and the chamber stage refuse them.
         lame: ``"paper"`` (λ = E/(3(1-2ν)), paper eq. 1) or ``"standard"`` Lamé λ.
         poisson_ratio: default ν when a caller gives none.
         newton_tolerance: converged when ||force residual on free dofs|| / ||load|| is below it.
@@ -62,10 +64,10 @@ class FemParams:
     untangle_rounds: int = 6
 
     def __post_init__(self) -> None:
-        from .elastic import ELEMENTS
+        from .elastic import ELEMENTS, QUADRATIC_ELEMENTS
 
-        if self.element not in ELEMENTS:
-            raise InputError(f"fem.element: {self.element!r} is not one of {', '.join(ELEMENTS)}")
+        if self.element not in ELEMENTS + QUADRATIC_ELEMENTS:
+            raise InputError(f"fem.element: {self.element!r} is not one of {', '.join(ELEMENTS + QUADRATIC_ELEMENTS)}")
         if self.lame not in ("paper", "standard"):
             raise InputError(f"fem.lame: {self.lame!r} is not one of paper, standard")
         if self.pd_strategy not in PD_STRATEGIES:

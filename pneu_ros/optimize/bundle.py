@@ -248,18 +248,20 @@ def bundle_checksum(path: str | os.PathLike[str]) -> str:
     return digest.hexdigest()
 
 
-def _bundle_solver(bundle: DesignBundle):  # type: ignore[no-untyped-def]
-    from ..fem.elastic import ElasticModel
+def _bundle_solver(bundle: DesignBundle, element: str | None = None):  # type: ignore[no-untyped-def]
     from ..fem.equilibrium import EquilibriumSolver
+    from ..fem.quadratic import elastic_model
 
-    model = ElasticModel(bundle.mesh, bundle.youngs_modulus, bundle.poisson_ratio, bundle.lame, bundle.element)
+    model = elastic_model(bundle.mesh, bundle.youngs_modulus, bundle.poisson_ratio, bundle.lame,
+                          element or bundle.element)
     return EquilibriumSolver(model, bundle.chamber_faces, bundle.fixed if bundle.fixed.any() else None)
 
 
 def simulate_bundle(bundle: DesignBundle, pressures: ArrayLike, fem_params: Any = None,
-                    x0: NDArray[np.float64] | None = None
+                    x0: NDArray[np.float64] | None = None, element: str | None = None
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64], bool]:
-    """Simulate the design at gauge ``pressures (C,)`` Pa.
+    """Simulate the design at gauge ``pressures (C,)`` Pa, with the bundle's tet element or
+    ``element`` (e.g. ``"quadratic_mean_dilatation"``, the converged reference).
 
     Returns ``(outer surface vertices (n_outer, 3) m, chamber volumes (C,) m^3, converged)``.
     A floating body is rigidly aligned to its rest shape.
@@ -269,10 +271,10 @@ def simulate_bundle(bundle: DesignBundle, pressures: ArrayLike, fem_params: Any 
     p = np.asarray(pressures, dtype=np.float64).reshape(-1)
     if len(p) != len(bundle.chamber_faces):
         raise InputError(f"pressures: got {len(p)} values for {len(bundle.chamber_faces)} chambers")
-    solver = _bundle_solver(bundle)
+    solver = _bundle_solver(bundle, element)
     if not np.any(p):
         rest = bundle.mesh.vertices
-        return rest[: bundle.n_outer].copy(), solver.chamber_volumes(rest), True
+        return rest[: bundle.n_outer].copy(), solver.chamber_volumes(solver.model.rest_vertices), True
     params = fem_params or FemParams()
     if x0 is not None:
         result = solver.solve(p, x0, params)

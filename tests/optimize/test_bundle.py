@@ -130,7 +130,7 @@ def test_simulation_starts_from_the_known_state_nearest_in_pressure(bundle_dir, 
             starts.append("rest" if x0 is None else "equilibrium")
             return real.solve(p, x0, params)
 
-    monkeypatch.setattr(bundle_module, "_bundle_solver", lambda _bundle: Recording())
+    monkeypatch.setattr(bundle_module, "_bundle_solver", lambda _bundle, _element=None: Recording())
     design = bundle.pressures[0]
     assert simulate_bundle(bundle, design)[2] and starts == ["equilibrium"]
     starts.clear()
