@@ -24,6 +24,95 @@ T = TypeVar("T")
 
 _PACKAGE_ROOT = Path(__file__).resolve().parent
 
+# Bounds on every YAML and JSON input a user or a topic hands us: a config file, a sequence, a
+# ~/script message. A "billion laughs" document (nested aliases) or a deeply nested one is
+# refused instead of expanding into memory or overflowing the parser's recursion.
+MAX_INPUT_BYTES = 4 * 2**20
+MAX_NESTING = 64
+MAX_ALIASES = 64
+
+
+class _BoundedLoader(yaml.SafeLoader):
+    """A safe loader that counts alias uses and nesting depth while composing."""
+
+    def __init__(self, stream: str, source: str) -> None:
+        super().__init__(stream)
+        self._source = source
+        self._depth = 0
+        self._aliases = 0
+
+    def compose_node(self, parent: Any, index: Any) -> Any:  # type: ignore[override]
+        if self.check_event(yaml.AliasEvent):
+            self._aliases += 1
+            if self._aliases > MAX_ALIASES:
+                raise InputError(f"{self._source}: more than {MAX_ALIASES} YAML aliases (refused: it could "
+                                 "expand without bound)")
+        self._depth += 1
+        try:
+            if self._depth > MAX_NESTING:
+                raise InputError(f"{self._source}: nested deeper than {MAX_NESTING} levels")
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+
+def _nesting_depth(value: Any) -> int:
+    """Depth of nested lists and mappings, iteratively (no recursion to overflow)."""
+    deepest, stack = 0, [(value, 1)]
+    while stack:
+        item, depth = stack.pop()
+        if isinstance(item, (list, dict)):
+            deepest = max(deepest, depth)
+            if depth <= MAX_NESTING:
+                stack.extend((child, depth + 1) for child in (item.values() if isinstance(item, dict) else item))
+    return deepest
+
+
+def parse_bounded(text: str, source: str, json_first: bool = False) -> Any:
+    """YAML (or, with ``json_first``, JSON then YAML) of at most :data:`MAX_INPUT_BYTES`, nested at most
+    :data:`MAX_NESTING` deep, with at most :data:`MAX_ALIASES` aliases; anything else is an InputError."""
+    import json
+
+    if len(text.encode("utf-8", "surrogatepass")) > MAX_INPUT_BYTES:
+        raise InputError(f"{source}: larger than {MAX_INPUT_BYTES // 2**20} MiB")
+    if json_first:
+        try:
+            data = json.loads(text)
+        except RecursionError:
+            raise InputError(f"{source}: nested deeper than {MAX_NESTING} levels") from None
+        except ValueError:
+            pass
+        else:
+            if _nesting_depth(data) > MAX_NESTING:
+                raise InputError(f"{source}: nested deeper than {MAX_NESTING} levels")
+            return data
+    loader = _BoundedLoader(text, source)
+    try:
+        return loader.get_single_data()
+    except yaml.YAMLError as exc:
+        kind = "neither JSON nor YAML" if json_first else "not valid YAML"
+        raise InputError(f"{source}: {kind} ({str(exc).splitlines()[0]})") from None
+    except RecursionError:
+        raise InputError(f"{source}: nested deeper than {MAX_NESTING} levels") from None
+    finally:
+        loader.dispose()
+
+
+def read_text_bounded(path: str | os.PathLike[str]) -> str:
+    """A UTF-8 text file of at most :data:`MAX_INPUT_BYTES`; anything else is an InputError naming it."""
+    p = Path(path)
+    try:
+        with open(p, "rb") as handle:
+            raw = handle.read(MAX_INPUT_BYTES + 1)
+    except OSError as exc:
+        raise InputError(f"{p}: cannot read ({exc.strerror})") from None
+    if len(raw) > MAX_INPUT_BYTES:
+        raise InputError(f"{p}: larger than {MAX_INPUT_BYTES // 2**20} MiB")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{p}: not UTF-8 text (byte {exc.start})") from None
+
 
 def config_dir() -> Path:
     """The directory holding the shipped configuration files.
@@ -51,12 +140,7 @@ def config_path(name: str) -> Path:
 def load_yaml(path: str | os.PathLike[str]) -> dict[str, Any]:
     """Read a YAML mapping; a missing, unreadable or non-mapping file is an InputError."""
     p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text())
-    except OSError as exc:
-        raise InputError(f"{p}: cannot read ({exc.strerror})") from None
-    except yaml.YAMLError as exc:
-        raise InputError(f"{p}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    data = parse_bounded(read_text_bounded(p), str(p))
     if data is None:
         return {}
     if not isinstance(data, dict):

@@ -21,18 +21,18 @@ never loses or reorders steps.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from collections.abc import Mapping, Sequence as SequenceABC
 from pathlib import Path
 from typing import Any
 
-import yaml
+import numpy as np
 
 from ..errors import InputError
 
 REST_INDEX = -1
 """Target index of the rest pose: vent every chamber."""
+MAX_NAME_LENGTH = 256
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,34 +110,50 @@ def parse_sequence(data: Mapping[str, Any], source: str = "sequence") -> tuple[P
                 raise InputError(f"{where}: target must be a name or an index, got {target!r}")
         else:
             raise InputError(f"{where}: needs 'target' or 'index'")
+    name = data.get("name", "")
+    if not isinstance(name, str) or len(name) > MAX_NAME_LENGTH:
+        raise InputError(f"{source}: name must be a string of at most {MAX_NAME_LENGTH} characters")
     loop = data.get("loop", False)
     if not isinstance(loop, bool):
         raise InputError(f"{source}: loop must be true or false, got {loop!r}")
     if loop and sum(step.hold_s for step in steps) <= 0:
         raise InputError(f"{source}: a looping sequence needs a total hold time > 0")
-    return PoseSequence(steps=tuple(steps), loop=loop, name=str(data.get("name", ""))), mode
+    return PoseSequence(steps=tuple(steps), loop=loop, name=name), mode
 
 
 def parse_sequence_text(text: str, source: str = "script") -> tuple[PoseSequence, str]:
-    """Parse a YAML or JSON script (JSON is YAML; a JSON error message is clearer, so try it first)."""
-    try:
-        data = json.loads(text)
-    except ValueError:
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise InputError(f"{source}: neither JSON nor YAML ({str(exc).splitlines()[0]})") from None
-    return parse_sequence(data, source)
+    """Parse a YAML or JSON script (JSON is YAML; a JSON error message is clearer, so try it first),
+    within the size, nesting and alias bounds of :func:`pneu_ros.config.parse_bounded`."""
+    from ..config import parse_bounded
+
+    return parse_sequence(parse_bounded(text, source, json_first=True), source)
 
 
 def load_sequence(path: str | Path) -> PoseSequence:
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise InputError(f"{p}: cannot read ({exc.strerror})") from None
-    sequence, _ = parse_sequence_text(text, str(p))
+    from ..config import read_text_bounded
+
+    sequence, _ = parse_sequence_text(read_text_bounded(path), str(path))
     return sequence
+
+
+def check_sequence_against_bundle(sequence_path: str | Path, bundle_dir: str | Path) -> PoseSequence:
+    """The sequence of ``sequence_path`` resolved against the design bundle in ``bundle_dir``.
+
+    What ``pneu graph`` checks before it starts any node: the sequence parses, every step names
+    one of the design's targets (or rest), and the design's pressures are finite numbers.
+    Raises InputError naming the file otherwise.
+    """
+    from ..optimize.bundle import load_design_bundle
+
+    sequence = load_sequence(sequence_path)
+    bundle = load_design_bundle(bundle_dir)
+    for name, pressures in zip(bundle.target_names, bundle.pressures):
+        if not np.all(np.isfinite(pressures)):
+            raise InputError(f"{Path(bundle_dir) / 'design.json'}: the pressures of target {name!r} are not finite")
+    try:
+        return sequence.resolved(bundle.target_names)
+    except InputError as exc:
+        raise InputError(f"{sequence_path}: {exc}") from None
 
 
 @dataclasses.dataclass(frozen=True)

@@ -29,6 +29,7 @@ def run(args: argparse.Namespace) -> int:
     import time
     from pathlib import Path
 
+    from ..actuate.sequence import check_sequence_against_bundle, load_sequence
     from ..errors import InputError
     from ..graph import GraphProcesses, GraphSpec
 
@@ -43,6 +44,11 @@ def run(args: argparse.Namespace) -> int:
         sequence = Path(args.sequence).resolve()
         if not sequence.is_file():
             raise InputError(f"--sequence {args.sequence}: no such file")
+        # Refused here, before any node starts, rather than in a node's log after it has.
+        if args.bundle:
+            check_sequence_against_bundle(args.sequence, bundle)
+        else:
+            load_sequence(args.sequence)
         overrides["pose_sequencer_node"] = {"sequence_file": str(sequence)}
     if args.duration is not None and args.duration <= 0:
         raise InputError(f"--duration: must be > 0, got {args.duration}")

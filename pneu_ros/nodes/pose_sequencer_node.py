@@ -50,6 +50,9 @@ class PoseSequencerNode(Node):
         self._pending_reason = ""
         self._publisher = self.create_publisher(PoseTarget, topics.POSE_TARGET, qos.COMMANDS)
         self.create_subscription(String, "~/script", self._on_script, qos.COMMANDS)
+        # The answer to each ~/script: "accepted: ..." or "refused: <why>" (latched: a client that
+        # subscribes after publishing still reads it).
+        self._script_status = self.create_publisher(String, "~/script_status", qos.LATCHED)
         self.create_subscription(Design, topics.DESIGN, self._on_design, qos.LATCHED)
         for name in ("start", "stop", "pause", "resume"):
             self.create_service(Trigger, f"~/{name}", getattr(self, f"_srv_{name}"))
@@ -114,6 +117,7 @@ class PoseSequencerNode(Node):
     def _on_design(self, msg: Design) -> None:
         with self._lock:
             self._target_names = tuple(msg.target_names)
+            self.get_logger().info(f"design: targets {', '.join(self._target_names)}")
             if self._source is not None and self._player.sequence is not None:
                 # A new design may order or name its targets differently: resolve the steps as given.
                 resolved = self._resolve(self._source)
@@ -123,13 +127,17 @@ class PoseSequencerNode(Node):
         with self._lock:
             try:
                 sequence, mode = parse_sequence_text(msg.data, "~/script")
+                if self._target_names:  # a design is known: a step it cannot play refuses the script
+                    sequence.resolved(self._target_names)
                 was_playing = self._player.state == "playing"
                 self._load(sequence, mode)
                 if mode == "replace" and (was_playing or self.get_parameter("autostart").value):
                     self._start()
                 self.get_logger().info(f"script: {mode} with {len(sequence.steps)} step(s)")
+                self._script_status.publish(String(data=f"accepted: {mode} with {len(sequence.steps)} step(s)"))
             except InputError as exc:
                 self.get_logger().error(str(exc))
+                self._script_status.publish(String(data=f"refused: {exc}"))
             self._schedule()
 
     def _tick(self) -> None:

@@ -148,15 +148,24 @@ def test_valve_driver_takes_its_curves_from_the_simulation_node(ros, bundle_dir)
     supply = 1.25 * float(bundle.pressures.max())
     driver = ros.start("valve_driver_node", parameters={"port": "emulator://", "autostart": True,
                                                         "supply_pressure": supply})
-    ros.start("pose_sequencer_node", parameters={"autostart": False})
+    sequencer = ros.start("pose_sequencer_node", parameters={"autostart": False})
     node = ros.node("graph_client")
     commands: list[ValveCommand] = []
     node.create_subscription(ValveCommand, topics.VALVE_COMMANDS, commands.append, qos.COMMANDS)
     script = node.create_publisher(String, "/pose_sequencer_node/script", qos.COMMANDS)
     assert ros.spin_until(lambda: "ready:" in ros.log_of(driver) and script.get_subscription_count() > 0,
                           timeout=120), ros.log_of(driver)
+    statuses: list[String] = []
+    node.create_subscription(String, "/pose_sequencer_node/script_status", statuses.append, qos.LATCHED)
+    # A script the sequencer must refuse, and say so on its status topic (issue 21.1).
+    assert ros.spin_until(lambda: "design: targets" in ros.log_of(sequencer), timeout=30), ros.log_of(sequencer)
+    script.publish(String(data="steps: [{target: no_such_pose}]"))
+    assert ros.spin_until(lambda: len(statuses) >= 1, timeout=30)
+    assert statuses[-1].data.startswith("refused: ~/script") and "no_such_pose" in statuses[-1].data
     name = bundle.target_names[0]
     script.publish(String(data=json.dumps({"steps": [{"target": name, "hold": 0.3}, {"target": "rest", "hold": 0.3}]})))
+    assert ros.spin_until(lambda: len(statuses) >= 2, timeout=30)
+    assert statuses[-1].data == "accepted: replace with 2 step(s)"
     answer = _call(ros, node, Trigger, "/pose_sequencer_node/start", Trigger.Request())
     assert answer.success, answer.message
     assert ros.spin_until(lambda: len(commands) >= 2, timeout=30), ros.log_of(driver)
