@@ -128,7 +128,10 @@ class PoseSequencerNode(Node):
             try:
                 sequence, mode = parse_sequence_text(msg.data, "~/script")
                 if self._target_names:  # a design is known: a step it cannot play refuses the script
-                    sequence.resolved(self._target_names)
+                    try:
+                        sequence.resolved(self._target_names)
+                    except InputError as exc:
+                        raise InputError(f"~/script: {exc}") from None
                 was_playing = self._player.state == "playing"
                 self._load(sequence, mode)
                 if mode == "replace" and (was_playing or self.get_parameter("autostart").value):
