@@ -51,6 +51,8 @@ class DesignNode(Node):
     def __init__(self) -> None:
         super().__init__("design_node")
         self.declare_parameter("bundle_path", "", ParameterDescriptor(description="design bundle directory"))
+        self.declare_parameter("frame_id", topics.OBJECT_FRAME, ParameterDescriptor(
+            description="header.frame_id of the geometry messages (the object's rest frame, m)"))
         self._publisher = self.create_publisher(Design, topics.DESIGN, qos.LATCHED)
         self._busy = threading.Lock()
         self._action = ActionServer(self, DesignAction, "~/design", execute_callback=self._execute,
@@ -63,6 +65,7 @@ class DesignNode(Node):
     def publish_bundle(self, bundle: Path) -> None:
         msg = design_message(bundle)
         msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = self.get_parameter("frame_id").value
         self._publisher.publish(msg)
         self.get_logger().info(f"design {msg.bundle_path}: {len(msg.chamber_names)} chamber(s), "
                                f"{len(msg.target_names)} target(s)")

@@ -43,6 +43,8 @@ class SimulationNode(Node):
     def __init__(self) -> None:
         super().__init__("simulation_node")
         self.declare_parameter("bundle_path", "", ParameterDescriptor(description="design bundle directory"))
+        self.declare_parameter("frame_id", topics.OBJECT_FRAME, ParameterDescriptor(
+            description="header.frame_id of the geometry messages (the object's rest frame, m)"))
         self.declare_parameter("curve_samples", 9, ParameterDescriptor(
             description="pressures per V(p) curve", integer_range=[IntegerRange(from_value=2, to_value=200)]))
         self.declare_parameter("hausdorff_samples", 4000, ParameterDescriptor(
@@ -110,6 +112,7 @@ class SimulationNode(Node):
     def _surface_message(self, predictor: ShapePredictor, prediction: Prediction) -> PredictedSurface:
         out = PredictedSurface()
         out.header.stamp = self.get_clock().now().to_msg()
+        out.header.frame_id = self.get_parameter("frame_id").value
         out.mesh = mesh_message(prediction.vertices, predictor.bundle.outer_faces)
         out.chamber_pressures = prediction.pressures.tolist()
         out.chamber_volumes = prediction.chamber_volumes.tolist()

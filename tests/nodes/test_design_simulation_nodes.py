@@ -64,6 +64,7 @@ def test_design_action_gives_feedback_and_late_joiners_get_the_design(ros, scene
     assert list(msg.chamber_names) == design["chamber_names"]
     assert list(msg.target_names) == design["target_names"]
     assert np.allclose(msg.pressures, np.ravel(design["pressures"]))
+    assert msg.header.frame_id == topics.OBJECT_FRAME
     assert ros.stop(proc) == 0
 
 
@@ -133,6 +134,7 @@ def test_simulation_node_serves_shapes_curves_and_predictions(ros, bundle_dir):
     surface = surfaces[-1]
     assert list(surface.chamber_pressures) == pressures and surface.converged
     assert surface.nearest_target == 0 and surface.mismatch == pytest.approx(answer.mismatch)
+    assert surface.header.frame_id == topics.OBJECT_FRAME
     assert ros.stop(proc) == 0
 
 
