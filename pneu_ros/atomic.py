@@ -88,6 +88,21 @@ def recover_directory(path: str | os.PathLike[str]) -> None:
                 shutil.rmtree(entry, ignore_errors=True)
 
 
+def check_creatable(path: str | os.PathLike[str], option: str = "-o") -> None:
+    """Refuse, before any work, an output ``path`` that cannot be created or replaced: its nearest
+    existing ancestor must be a writable directory. InputError names ``option`` and the path."""
+    from .errors import InputError
+
+    final = Path(path).absolute()
+    ancestor = final.parent
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise InputError(f"{option} {path}: cannot be created ({ancestor} is not a directory)")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise InputError(f"{option} {path}: cannot be created ({ancestor} is not writable)")
+
+
 @contextlib.contextmanager
 def atomic_directory(path: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a fresh staging directory; on success it replaces ``path`` as a whole.

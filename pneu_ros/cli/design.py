@@ -37,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from ..config import load_design_config
-    from ..design.pipeline import read_design_inputs, run_design_pipeline
+    from ..design.pipeline import check_output_directory, read_design_inputs, run_design_pipeline
     from ..errors import InputError
     from ..units import length_scale
 
@@ -47,6 +47,7 @@ def run(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f"pneu design: {line}", file=sys.stderr)
 
+    check_output_directory(args.output)  # before the inputs are read and cleaned: that is work already
     rest_v, rest_f, targets, names = read_design_inputs(args.rest, args.targets, units=args.units, log=say)
     max_volume = None
     if args.max_volume is not None:

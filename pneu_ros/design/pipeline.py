@@ -75,8 +75,12 @@ def _read_record(directory: Path) -> dict[str, Any]:
 
 
 def check_output_directory(directory: str | os.PathLike[str]) -> None:
-    """Refuse an existing non-empty DIR that is not a ``pneu design`` directory (never clobber it)."""
+    """Refuse an existing non-empty DIR that is not a ``pneu design`` directory (never clobber it),
+    and a DIR that cannot be created."""
+    from ..atomic import check_creatable
+
     d = Path(directory)
+    check_creatable(d)
     if d.exists() and not d.is_dir():
         raise InputError(f"-o {d}: exists and is not a directory")
     if d.is_dir() and any(d.iterdir()) and not (d / PIPELINE_JSON).is_file():

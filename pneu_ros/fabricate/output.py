@@ -127,9 +127,11 @@ def check_output_directory(directory: str | Path) -> None:
 
     The output replaces ``directory`` as a whole, so anything else there would be lost.
     """
+    from ..atomic import check_creatable
     from ..errors import InputError
 
     d = Path(directory)
+    check_creatable(d, "output")
     if d.exists() and not d.is_dir():
         raise InputError(f"{d}: exists and is not a directory (refusing to replace it with the fabrication output)")
     if d.is_dir() and any(d.iterdir()) and not (d / "fabrication.json").is_file():

@@ -191,6 +191,18 @@ def test_stage_hashes_chain(scene) -> None:
                         "frame")["chambers"] != base["chambers"]
 
 
+def test_an_output_that_cannot_be_created_is_refused_before_the_inputs_are_read(tmp_path, capsys) -> None:
+    from pneu_ros.cli.main import main
+
+    a_file = tmp_path / "notes.txt"
+    a_file.write_text("mine")
+    # The rest surface does not even exist: the output is checked first.
+    assert main(["design", str(tmp_path / "missing.obj"), str(tmp_path / "missing_target.obj"),
+                 "-o", str(a_file / "design")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "-o" in err and "cannot be created" in err and "\n" not in err
+
+
 def test_a_foreign_directory_is_never_overwritten(scene, tmp_path) -> None:
     (tmp_path / "notes.txt").write_text("mine")
     with pytest.raises(InputError, match="not a pneu design directory"):

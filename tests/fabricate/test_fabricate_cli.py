@@ -70,6 +70,10 @@ def test_output_that_is_a_file_or_a_foreign_directory_is_refused(bundle_dir, tmp
         assert message in err and "\n" not in err
     assert a_file.read_text() == "keep me" and (foreign / "cat.jpg").read_text() == "keep me too"
     assert sorted(p.name for p in foreign.iterdir()) == ["cat.jpg"]
+    # Under a file: it cannot be created, and that is found before any work (issue 21.2).
+    assert main(["fabricate", str(bundle_dir), "--quiet", "--no-simulate", "-o", str(a_file / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "cannot be created" in err and "notes.txt is not a directory" in err and "\n" not in err
 
 
 def test_not_a_design_directory(tmp_path, capsys):
