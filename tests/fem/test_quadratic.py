@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from fem_helpers import random_deformation
+from fem_helpers import off_axis_rod, random_deformation
 from radial_sphere import inflate_sphere
 
 from pneu_ros.errors import InputError
@@ -119,6 +119,25 @@ def test_sphere_within_one_percent_at_the_palettes_poisson_ratio() -> None:
         errors[element] = ((result.chamber_volumes[0] - rest) / rest - reference) / reference
     assert abs(errors["quadratic_mean_dilatation"]) < 0.01
     assert errors["nodal_pressure"] < -0.1  # the same mesh, one F per tet
+
+
+def test_bending_one_f_tets_are_far_too_stiff_against_the_p2_reference() -> None:
+    # The rod bent by an off-axis chamber, ν 0.49, E 0.5 MPa, 40 kPa. Tip deflection measured:
+    # P2 (mean dilatation) -0.588 / -0.575 / -0.612 mm at 3.4k / 6.5k / 11k tets, so about
+    # -0.6 mm, converged to a few per cent (the chamber's facets change with the mesh); the
+    # nodal-pressure tet -0.087 / -0.165 / -0.209 mm, 15-34 % of it: with one or two tets
+    # through the 2.5 mm wall a constant-strain tet cannot bend (docs/fem.md).
+    tips = {}
+    for edge, element in ((3e-3, "quadratic_mean_dilatation"), (2e-3, "quadratic_mean_dilatation"),
+                          (3e-3, "nodal_pressure")):
+        mesh, chamber, fixed, top = off_axis_rod(edge)
+        result = solve_equilibrium(elastic_model(mesh, 5e5, 0.49, element=element), [chamber], [4e4], fixed=fixed,
+                                   params=FemParams(load_steps=2))
+        assert result.converged
+        tips[edge, element] = float((result.x[top] - mesh.vertices[top])[:, 0].mean())
+    coarse, fine = tips[3e-3, "quadratic_mean_dilatation"], tips[2e-3, "quadratic_mean_dilatation"]
+    assert fine < -4e-4 and coarse == pytest.approx(fine, rel=0.05)  # bends towards -x; P2 has converged
+    assert 0.3 * fine < tips[3e-3, "nodal_pressure"] < 0  # the same direction, under a third of the bend
 
 
 def test_quadratic_elements_are_refused_where_the_optimizer_needs_a_linear_one(ball: TetMesh) -> None:
