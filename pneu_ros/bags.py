@@ -19,6 +19,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.interfaces import ConnectionExtRosbag2, Qos
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
@@ -53,12 +54,14 @@ def project_typestore() -> Typestore:
 
 @dataclasses.dataclass(frozen=True)
 class BagMessage:
-    """One serialized message: topic, ROS type name (``pkg/msg/Name``), time (ns), CDR bytes."""
+    """One serialized message: topic, ROS type name (``pkg/msg/Name``), time (ns), CDR bytes, and
+    the QoS profiles its topic's publishers offered when it was recorded (empty if the bag has none)."""
 
     topic: str
     msgtype: str
     timestamp: int
     data: bytes
+    qos: tuple[Qos, ...] = ()
 
 
 STORAGE = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
@@ -95,11 +98,15 @@ class BagWriter:
         if msgtype not in self._typestore.types:
             raise InputError(f"type {msgtype} is unknown to the bag typestore")
 
-    def write(self, topic: str, msgtype: str, timestamp: int, data: bytes) -> None:
+    def write(self, topic: str, msgtype: str, timestamp: int, data: bytes, qos: Sequence[Qos] = ()) -> None:
+        """Store one message. ``qos``: the profiles the topic's publishers offer, written into the
+        bag's metadata with the topic's first message (as rosbag2 does), so that a replay can offer
+        the same (a transient-local topic stays transient-local)."""
         connection = self._connections.get(topic)
         if connection is None:
             self.check_type(msgtype)
-            connection = self._writer.add_connection(topic, msgtype, typestore=self._typestore)
+            connection = self._writer.add_connection(topic, msgtype, typestore=self._typestore,
+                                                     offered_qos_profiles=list(qos))
             self._connections[topic] = connection
         self._writer.write(connection, timestamp, bytes(data))
         self.count += 1
@@ -120,8 +127,10 @@ def read_bag(path: str | os.PathLike[str], topics: Sequence[str] | None = None) 
             connections = [c for c in reader.connections if topics is None or c.topic in topics]
             if not connections:
                 return  # rosbags reads every connection when given none
+            offered = {c.id: tuple(c.ext.offered_qos_profiles) if isinstance(c.ext, ConnectionExtRosbag2) else ()
+                       for c in connections}
             for connection, timestamp, data in reader.messages(connections=connections):
-                yield BagMessage(connection.topic, connection.msgtype, timestamp, bytes(data))
+                yield BagMessage(connection.topic, connection.msgtype, timestamp, bytes(data), offered[connection.id])
     except AnyReaderError as exc:
         raise InputError(f"{bag}: cannot read the bag ({exc})") from None
 

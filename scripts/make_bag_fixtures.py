@@ -25,6 +25,8 @@ from pneu_ros.actuate.hardware import load_calibration, load_hardware_config
 from pneu_ros.actuate.model import InflationModel, synthetic_volume_curve
 from pneu_ros.actuate.transport import EmulatorTransport, ManualClock
 from pneu_ros.bags import BagWriter, project_typestore
+from pneu_ros.nodes import qos
+from pneu_ros.nodes.bag_nodes import bag_qos
 
 CHAMBERS = ("chamber_0", "chamber_1")
 TARGETS = ("bend_left", "bend_right", "expand")
@@ -60,15 +62,16 @@ def main(out: Path) -> None:
     design = T["pneu_msgs/msg/Design"](header=header(START_NS), bundle_path="", chamber_names=list(CHAMBERS),
                                        target_names=list(TARGETS), pressures=PRESSURES.ravel(),
                                        hausdorff=np.zeros(len(TARGETS)))
+    # Each topic with the QoS its node's publisher offers, as a recording of the graph holds it.
     sequence.write("/pneu/design", "pneu_msgs/msg/Design", START_NS,
-                   typestore.serialize_cdr(design, "pneu_msgs/msg/Design"))
+                   typestore.serialize_cdr(design, "pneu_msgs/msg/Design"), [bag_qos(qos.LATCHED)])
     for step, index in enumerate(SEQUENCE):
         ns = START_NS + (step + 1) * STEP_NS
         pose = T["pneu_msgs/msg/PoseTarget"](header=header(ns), index=index,
                                              target_name="rest" if index < 0 else TARGETS[index],
                                              sequence_id=1, step=step, hold_s=STEP_NS * 1e-9)
         sequence.write("/pneu/pose_target", "pneu_msgs/msg/PoseTarget", ns,
-                       typestore.serialize_cdr(pose, "pneu_msgs/msg/PoseTarget"))
+                       typestore.serialize_cdr(pose, "pneu_msgs/msg/PoseTarget"), [bag_qos(qos.COMMANDS)])
     sequence.close()
 
     hardware = load_hardware_config()
@@ -78,6 +81,9 @@ def main(out: Path) -> None:
     transport = EmulatorTransport(clock=clock)
     client = ValveArrayClient(transport, limits=hardware.limits)
     client.connect()
+    # The emulated board vents at boot and refuses inflation until that has run, as the firmware does.
+    clock.advance(hardware.limits.full_vent_ms / 1000.0)
+    transport.advance()
     model = InflationModel(load_volume_curves(curves_path), load_calibration(), len(CHAMBERS),
                            max_pulse_ms=hardware.limits.max_pulse_ms, full_vent_ms=hardware.limits.full_vent_ms)
     driver = PoseDriver(client, model, PressureTable(CHAMBERS, TARGETS, PRESSURES), clock=clock)
@@ -92,7 +98,7 @@ def main(out: Path) -> None:
             actions=np.array([actions[p.kind] for p in sent.pulses], np.uint8),
             durations=np.array([p.ms / 1000.0 for p in sent.pulses]))
         golden.write("/pneu/valve_commands", "pneu_msgs/msg/ValveCommand", ns,
-                     typestore.serialize_cdr(command, "pneu_msgs/msg/ValveCommand"))
+                     typestore.serialize_cdr(command, "pneu_msgs/msg/ValveCommand"), [bag_qos(qos.COMMANDS)])
         clock.advance(STEP_NS * 1e-9)
         transport.advance()
     golden.close()

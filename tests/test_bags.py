@@ -38,6 +38,32 @@ def test_custom_types_round_trip(tmp_path, storage):
     assert list(read_bag(bag, ["/pneu/predicted_surface"])) == []  # a topic the bag lacks selects nothing
 
 
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_offered_qos_profiles_are_stored_and_read_back(tmp_path, storage):
+    # rosbag2 keeps each topic's publisher QoS in the metadata; `ros2 bag play` offers it again,
+    # so a transient-local topic (/pneu/design) stays transient-local in a replay (issue 19.2).
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    zero = QosTime(0, 0)
+    latched = Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL, zero, zero,
+                  QosLiveliness.AUTOMATIC, zero, False)
+    commands = latched._replace(depth=10000, durability=QosDurability.VOLATILE)
+    typestore = project_typestore()
+    String = typestore.types["std_msgs/msg/String"]
+    bag = tmp_path / "bag"
+    writer = BagWriter(bag, storage)
+    for topic, profile in (("/pneu/design_like", latched), ("/pneu/commands_like", commands)):
+        writer.write(topic, "std_msgs/msg/String", 1000, typestore.serialize_cdr(String(data=topic), "std_msgs/msg/String"),
+                     [profile])
+    writer.write("/pneu/no_qos", "std_msgs/msg/String", 1001, typestore.serialize_cdr(String(data="x"), "std_msgs/msg/String"))
+    writer.close()
+    offered = {m.topic: m.qos for m in read_bag(bag)}
+    assert offered["/pneu/design_like"] == (latched,)
+    assert offered["/pneu/commands_like"][0].depth == 10000
+    assert offered["/pneu/no_qos"] == ()
+    assert "offered_qos_profiles" in (bag / "metadata.yaml").read_text()
+
+
 def test_bad_bags_are_input_errors(tmp_path):
     with pytest.raises(InputError, match="not a rosbag2 directory"):
         list(read_bag(tmp_path))

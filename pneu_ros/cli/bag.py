@@ -22,7 +22,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     play.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
     play.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
                       help="wait up to S seconds for every topic to have a subscriber before playing")
-    play.add_argument("--clock", action="store_true", help="publish /clock from the bag's time stamps")
+    play.add_argument("--clock", nargs="?", type=float, const=40.0, default=None, metavar="HZ",
+                      help="publish /clock with the bag's time, at HZ (default 40, as ros2 bag play) and at "
+                           "every message's time stamp")
     play.set_defaults(func=run_play)
 
     info = sub.add_parser("info", help="print a bag's topics, types and message counts")
@@ -57,7 +59,9 @@ def run_play(args: argparse.Namespace) -> int:
 
         raise InputError(f"--rate: must be > 0, got {args.rate}")
     messages = list(read_bag(args.bag))
-    count, all_subscribed = play_messages(messages, rate=args.rate, publish_clock=args.clock,
+    if args.clock is not None and not 0 < args.clock <= 1000:
+        raise InputError(f"--clock: must be a rate in (0, 1000] Hz, got {args.clock}")
+    count, all_subscribed = play_messages(messages, rate=args.rate, clock_rate=args.clock,
                                           wait_subscribers=args.wait_subscribers)
     if not all_subscribed:
         print(f"pneu bag play: warning: not every topic had a subscriber after {args.wait_subscribers} s")

@@ -9,7 +9,8 @@ from collections.abc import Sequence
 
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosgraph_msgs.msg import Clock
 
 from ..bags import BagMessage, BagWriter
@@ -27,7 +28,43 @@ def message_class(msgtype: str) -> type:
 
 
 def qos_for_topic(topic: str, transient_local: bool = False) -> QoSProfile:
+    """The profile for a topic whose bag holds no QoS (bags recorded before they were stored)."""
     return qos.LATCHED if transient_local or topic.endswith("/design") else qos.COMMANDS
+
+
+def _time(duration: Duration) -> QosTime:
+    sec, nsec = divmod(int(duration.nanoseconds), 1_000_000_000)
+    return QosTime(sec, nsec)
+
+
+def bag_qos(profile: QoSProfile) -> Qos:
+    """An rclpy QoS profile as rosbag2 metadata stores it (rosbags' :class:`Qos`)."""
+    return Qos(history=QosHistory(int(profile.history)), depth=int(profile.depth),
+               reliability=QosReliability(int(profile.reliability)), durability=QosDurability(int(profile.durability)),
+               deadline=_time(profile.deadline), lifespan=_time(profile.lifespan),
+               liveliness=QosLiveliness(int(profile.liveliness)),
+               liveliness_lease_duration=_time(profile.liveliness_lease_duration),
+               avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
+
+
+def replay_qos(topic: str, offered: Sequence[Qos]) -> QoSProfile:
+    """What a replay offers on ``topic``: the recorded publishers' QoS, as rosbag2's player does
+    (transient local if any publisher was, reliable unless all were best effort), else
+    :func:`qos_for_topic`. Discovery does not carry a publisher's history depth (a recording
+    holds UNKNOWN and 0, as rosbag2's does), so the depth is the recorded one where there is
+    one and the topic's own otherwise."""
+    fallback = qos_for_topic(topic)
+    if not offered:
+        return fallback
+    transient = any(q.durability == QosDurability.TRANSIENT_LOCAL for q in offered)
+    reliable = any(q.reliability == QosReliability.RELIABLE for q in offered)
+    keep_all = any(q.history == QosHistory.KEEP_ALL for q in offered)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_ALL if keep_all else HistoryPolicy.KEEP_LAST,
+        depth=max(q.depth for q in offered) or fallback.depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE,
+        liveliness=LivelinessPolicy.AUTOMATIC)
 
 
 class BagRecorder(Node):
@@ -61,22 +98,23 @@ class BagRecorder(Node):
                 # One unrecordable topic must not stop the others from being recorded.
                 self.get_logger().error(f"not recording {topic}: {exc}")
                 continue
-            latched = any(info.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
-                          for info in self.get_publishers_info_by_topic(topic))
+            publishers = self.get_publishers_info_by_topic(topic)
+            latched = any(info.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for info in publishers)
+            offered = tuple(bag_qos(info.qos_profile) for info in publishers)
             self.create_subscription(cls, topic,
-                                     lambda data, t=topic, m=msgtype: self._on_message(t, m, data),
+                                     lambda data, t=topic, m=msgtype, o=offered: self._on_message(t, m, data, o),
                                      qos_for_topic(topic, latched), raw=True)
             self.get_logger().info(f"recording {topic} [{msgtype}]")
 
-    def _on_message(self, topic: str, msgtype: str, data: bytes) -> None:
+    def _on_message(self, topic: str, msgtype: str, data: bytes, offered: Sequence[Qos]) -> None:
         with self._lock:
-            self._writer.write(topic, msgtype, self.get_clock().now().nanoseconds, data)
+            self._writer.write(topic, msgtype, self.get_clock().now().nanoseconds, data, offered)
 
 
 class BagPlayer(Node):
     """Publishes a bag's messages on the bag's timing, scaled by ``1 / rate``."""
 
-    def __init__(self, messages: Sequence[BagMessage], rate: float = 1.0, publish_clock: bool = False) -> None:
+    def __init__(self, messages: Sequence[BagMessage], rate: float = 1.0, clock_rate: float | None = None) -> None:
         super().__init__("pneu_bag_player")
         if not rate > 0:
             raise InputError(f"--rate: must be > 0, got {rate}")
@@ -86,8 +124,10 @@ class BagPlayer(Node):
         for message in self._messages:
             if message.topic not in self._topic_publishers:
                 self._topic_publishers[message.topic] = self.create_publisher(
-                    message_class(message.msgtype), message.topic, qos_for_topic(message.topic))
-        self._clock_publisher = self.create_publisher(Clock, "/clock", 10) if publish_clock else None
+                    message_class(message.msgtype), message.topic, replay_qos(message.topic, message.qos))
+        # /clock (bag time) at a fixed rate, as rosbag2's player does, and at every message.
+        self._clock_publisher = self.create_publisher(Clock, "/clock", 10) if clock_rate else None
+        self._clock_period = 1.0 / clock_rate if clock_rate else None
         self.published = 0
 
     def wait_for_subscribers(self, timeout: float) -> bool:
@@ -109,20 +149,30 @@ class BagPlayer(Node):
             return 0
         start_bag = self._messages[0].timestamp
         start_wall = time.monotonic()
+        next_clock = start_wall
         for message in self._messages:
             due = start_wall + (message.timestamp - start_bag) * 1e-9 / self._rate
-            while (delay := due - time.monotonic()) > 0:
-                if stop is not None and stop.wait(min(delay, 0.05)):
+            while (delay := due - (now := time.monotonic())) > 0:
+                if self._clock_period is not None and now >= next_clock:
+                    self._publish_clock(start_bag + int((now - start_wall) * self._rate * 1e9))
+                    next_clock = max(next_clock + self._clock_period, now)
+                wait = min(delay, 0.05, max(next_clock - now, 0.0) if self._clock_period is not None else 0.05)
+                if stop is not None and stop.wait(wait):
                     return self.published
                 if stop is None:
-                    time.sleep(min(delay, 0.05))
+                    time.sleep(wait)
             if self._clock_publisher is not None:
-                clock = Clock()
-                clock.clock.sec, clock.clock.nanosec = divmod(message.timestamp, 1_000_000_000)
-                self._clock_publisher.publish(clock)
+                self._publish_clock(message.timestamp)
             self._topic_publishers[message.topic].publish(message.data)
             self.published += 1
         return self.published
+
+
+    def _publish_clock(self, nanoseconds: int) -> None:
+        assert self._clock_publisher is not None
+        clock = Clock()
+        clock.clock.sec, clock.clock.nanosec = divmod(nanoseconds, 1_000_000_000)
+        self._clock_publisher.publish(clock)
 
 
 class _BackgroundSpin:
@@ -176,14 +226,14 @@ def record_topics(topics: Sequence[str], writer: BagWriter, duration: float | No
         spinner.close()
 
 
-def play_messages(messages: Sequence[BagMessage], rate: float = 1.0, publish_clock: bool = False,
+def play_messages(messages: Sequence[BagMessage], rate: float = 1.0, clock_rate: float | None = None,
                   wait_subscribers: float = 0.0) -> tuple[int, bool]:
     """Publish ``messages`` on their recorded timing; returns (messages played, every topic had a
     subscriber before playing)."""
     import rclpy
 
     rclpy.init()
-    node = BagPlayer(messages, rate=rate, publish_clock=publish_clock)
+    node = BagPlayer(messages, rate=rate, clock_rate=clock_rate)
     spinner = _BackgroundSpin(node)
     all_subscribed = True
     try:
