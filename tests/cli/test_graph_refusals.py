@@ -11,12 +11,12 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "fabricate"))
-from fabricate_synthetic import synthetic_design, write_synthetic_bundle  # noqa: E402
+from fabricate_synthetic import synthetic_design, write_synthetic_bundle
 
-from pneu_ros.actuate.sequence import parse_sequence_text  # noqa: E402
-from pneu_ros.cli.main import main  # noqa: E402
-from pneu_ros.config import MAX_ALIASES, MAX_NESTING, load_yaml  # noqa: E402
-from pneu_ros.errors import InputError  # noqa: E402
+from pneu_ros.actuate.sequence import parse_sequence_text
+from pneu_ros.cli.main import main
+from pneu_ros.config import MAX_ALIASES, MAX_NESTING, load_yaml
+from pneu_ros.errors import InputError
 
 BILLION_LAUGHS = "\n".join(
     ["a0: &a0 [lol, lol, lol, lol, lol, lol, lol, lol, lol]"]

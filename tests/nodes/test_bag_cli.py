@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
+from pneu_msgs.msg import PoseTarget
 from rosbags.interfaces import QosDurability, QosReliability
 from rosgraph_msgs.msg import Clock
 
-from pneu_msgs.msg import PoseTarget
 from pneu_ros.bags import deserialize, read_bag
 from pneu_ros.nodes import qos, topics
 from pneu_ros.nodes.bag_nodes import bag_qos, replay_qos
