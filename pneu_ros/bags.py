@@ -119,9 +119,16 @@ class BagWriter:
 
 def read_bag(path: str | os.PathLike[str], topics: Sequence[str] | None = None) -> Iterator[BagMessage]:
     """Every message of a bag (mcap or sqlite3) in time order, still serialized."""
+    from .config import parse_bounded, read_text_bounded
+
     bag = Path(path)
-    if not (bag / "metadata.yaml").is_file():
+    metadata = bag / "metadata.yaml"
+    if not metadata.is_file():
         raise InputError(f"{bag}: not a rosbag2 directory (no metadata.yaml)")
+    # Checked here (UTF-8, bounded YAML, the rosbag2 mapping): rosbags reads it unguarded.
+    info = parse_bounded(read_text_bounded(metadata), str(metadata))
+    if not isinstance(info, dict) or not isinstance(info.get("rosbag2_bagfile_information"), dict):
+        raise InputError(f"{metadata}: not rosbag2 metadata (no rosbag2_bagfile_information mapping)")
     try:
         with AnyReader([bag], default_typestore=project_typestore()) as reader:
             connections = [c for c in reader.connections if topics is None or c.topic in topics]

@@ -77,6 +77,14 @@ def test_bad_bags_are_input_errors(tmp_path):
     (corrupt / "metadata.yaml").write_text("rosbag2_bagfile_information: {version: 9, storage_identifier: mcap}\n")
     with pytest.raises(InputError, match="corrupt: cannot read the bag"):
         list(read_bag(corrupt))
+    garbage = tmp_path / "garbage"
+    garbage.mkdir()
+    (garbage / "metadata.yaml").write_bytes(b"\x00\xff garbage: [unclosed\n")
+    with pytest.raises(InputError, match="metadata.yaml: not UTF-8"):
+        list(read_bag(garbage))
+    (garbage / "metadata.yaml").write_text("just a string\n")
+    with pytest.raises(InputError, match="not rosbag2 metadata"):
+        list(read_bag(garbage))
     (tmp_path / "file").write_text("")
     with pytest.raises(InputError, match="cannot write a bag there"):
         BagWriter(tmp_path / "file" / "bag")
