@@ -1,20 +1,20 @@
 r"""Quadratic (10-node, P2) Neo-Hookean tetrahedra: the reference element for forward solves.
 
 The linear and nodal-pressure tets (:mod:`pneu_ros.fem.elastic`) have one deformation gradient
-per tet, and their deviatoric error is O(h²) in the cavity volume: about 4-6 % on issue 16's
-thick sphere at 20-30k tets, whatever the Poisson ratio. A quadratic tet has a linear F inside
-each element and converges a full order faster. It costs about 7x the unknowns (one node per
-edge as well as per vertex), which is too much inside the optimizer's loop, so it is used where
-one accurate forward solve matters: ``pneu simulate --element quadratic``, the fabrication
-check, and as the converged reference of the benchmarks.
+per tet. Their error is O(h²) in the cavity volume (4-6 % on issue 16's thick sphere at 20-30k
+tets, whatever the Poisson ratio), and with two or three tets through a wall they are far too
+stiff in bending (56 % too little inflation on the bench cylinder at 12.7k tets; docs/fem.md).
+A quadratic tet has a linear F inside each element and converges a full order faster. It costs
+about 7x the unknowns (one node per edge as well as per vertex) and a far denser factor, which
+is too much inside the optimizer's loop, so it is used where one accurate forward solve
+matters: ``pneu simulate --element quadratic_mean_dilatation``, ``simulate_bundle(...,
+element=)``, and the converged references of the tests and benchmarks.
 
 Geometry is straight-sided (the edge nodes start at the edge midpoints), so the rest shape is
 exactly the tet mesh's; the chamber surfaces become 6-node triangles (see
 :mod:`pneu_ros.fem.pneumatic`) that curve as they deform.
 
-Two ways of integrating the energy (``element=``):
-
-* ``"quadratic_mean_dilatation"`` (the default of the two) and ``"quadratic"``, below.
+Two ways of integrating the energy (``element=``; the mean-dilatation one is the default):
 
 * ``"quadratic"``: the paper's energy density (eq. 1) at the 4-point Gauss rule, which
   integrates the small-strain stiffness exactly. At ν = 0.49 it locks a little (λ/μ ≈ 50).
