@@ -19,11 +19,28 @@ import time
 
 import numpy as np
 
-from pneu_ros.optimize.bundle import load_design_bundle, simulate_bundle
+from pneu_ros.fem import FemParams
+from pneu_ros.optimize.bundle import _bundle_solver, load_design_bundle, simulate_bundle
 from pneu_ros.optimize.metrics import bbox_diagonal, hausdorff_distance
 
 REFERENCE = "quadratic_mean_dilatation"
 SAMPLES = 20_000
+# P2 does not converge from the design element's equilibrium lifted to its nodes (the pressure
+# load sits on the edge nodes, not the corners), so it is reached in load steps from rest.
+LOAD_STEPS = 8
+
+
+def reference_solve(bundle, pressures: np.ndarray) -> tuple[np.ndarray, bool, int]:  # type: ignore[no-untyped-def]
+    """P2 outer-vertex positions at ``pressures``, by load steps from rest: (x, converged, Newton steps)."""
+    solver = _bundle_solver(bundle, REFERENCE)
+    nodes, steps = None, 0
+    for k in range(1, LOAD_STEPS + 1):
+        result = solver.solve(pressures * k / LOAD_STEPS, nodes, FemParams(max_newton_iterations=40))
+        steps += result.newton_iterations
+        if not result.converged:
+            return result.x[: bundle.n_outer], False, steps
+        nodes = result.nodes
+    return result.x[: bundle.n_outer], True, steps
 
 
 def main() -> None:
@@ -41,7 +58,7 @@ def main() -> None:
             start = time.perf_counter()
             ours, _, ok_ours = simulate_bundle(bundle, pressures)
             middle = time.perf_counter()
-            reference, _, ok_reference = simulate_bundle(bundle, pressures, element=REFERENCE)
+            reference, ok_reference, newton_steps = reference_solve(bundle, np.asarray(pressures))
             end = time.perf_counter()
             diagonal = bbox_diagonal(target)
             distances = [hausdorff_distance(x, faces, target, faces, n_samples=SAMPLES, seed=0, relative_to=diagonal)
@@ -49,7 +66,8 @@ def main() -> None:
             gap = float(np.linalg.norm(ours - reference, axis=1).max()) * 1e3
             flags = "" if ok_ours and ok_reference else " (not converged)"
             print(f"| {bundle.path.name} | {bundle.mesh.n_tets} | {bundle.element} | {name} | {distances[0]:.2e} "
-                  f"| {distances[1]:.2e}{flags} | {gap:.2f} | {middle - start:.1f} / {end - middle:.1f} |", flush=True)
+                  f"| {distances[1]:.2e}{flags} | {gap:.2f} | {middle - start:.1f} / {end - middle:.1f} "
+                  f"({newton_steps} Newton steps in {LOAD_STEPS} load steps) |", flush=True)
     print(f"\nLoad average at the end: {os.getloadavg()[0]:.1f}")
 
 
