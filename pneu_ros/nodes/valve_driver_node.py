@@ -26,6 +26,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.time import Time
 from std_srvs.srv import Trigger
 
 from pneu_msgs.msg import ChamberPressures, Design, LinkStatus, PoseTarget, ValveCommand, ValveState
@@ -79,6 +80,11 @@ class ValveDriverNode(LifecycleNode):
         d("status_period", 0.2, ParameterDescriptor(description="s between STATUS polls",
                                                     floating_point_range=_float_range(0.01, 10.0)))
         d("autostart", False, ParameterDescriptor(description="configure and activate at start"))
+        d("max_target_age", 0.0, ParameterDescriptor(
+            description="s: a pose target whose header stamp is older than this is dropped with a warning "
+                        "instead of run late; 0 (default) keeps every target, because stamps from a simulated "
+                        "clock or a replayed bag are on another clock than this node's",
+            floating_point_range=_float_range(0.0, 60.0)))
         self._lock = threading.RLock()
         self._client: ValveArrayClient | None = None
         self._limits: Limits | None = None
@@ -353,6 +359,14 @@ class ValveDriverNode(LifecycleNode):
                 why = "inactive" if not self._active else "no design / V(p) curves yet"
                 self.get_logger().warning(f"pose target {msg.index} (step {msg.step}) ignored: {why}")
                 return
+            max_age = float(self.get_parameter("max_target_age").value)
+            stamp = msg.header.stamp
+            if max_age > 0 and (stamp.sec or stamp.nanosec):
+                age = (self.get_clock().now() - Time.from_msg(stamp)).nanoseconds * 1e-9
+                if age > max_age:
+                    self.get_logger().warning(f"pose target {msg.index} (step {msg.step}) dropped: {age:.2f} s old "
+                                              f"(max_target_age {max_age:g} s)")
+                    return
             try:
                 started = time.monotonic()
                 sent = self._driver.go_to(msg.index)

@@ -96,6 +96,33 @@ def test_pose_targets_become_valve_commands(ros, tmp_path):
     assert "Traceback" not in log and "vented all chambers" in log
 
 
+def test_a_pose_target_older_than_max_target_age_is_dropped(ros, tmp_path):
+    # Issue 19.4: a late target is dropped with a warning, not run late.
+    from rclpy.duration import Duration
+
+    curves = write_curves(tmp_path / "curves.json", 1)
+    proc = ros.start("valve_driver_node", parameters={"port": "emulator://", "autostart": True,
+                                                      "volume_curves": curves, "max_target_age": 0.5})
+    node = ros.node("age_test")
+    design_pub = node.create_publisher(Design, topics.DESIGN, qos.LATCHED)
+    design_pub.publish(Design(chamber_names=["chamber_0"], target_names=["a"], pressures=[20e3]))
+    pose_pub = node.create_publisher(PoseTarget, topics.POSE_TARGET, qos.COMMANDS)
+    commands: list[ValveCommand] = []
+    node.create_subscription(ValveCommand, topics.VALVE_COMMANDS, commands.append, qos.COMMANDS)
+    assert ros.spin_until(lambda: pose_pub.get_subscription_count() > 0 and "ready:" in ros.log_of(proc),
+                          timeout=20), ros.log_of(proc)
+    old = PoseTarget(index=0, step=0)
+    old.header.stamp = (node.get_clock().now() - Duration(seconds=5.0)).to_msg()
+    pose_pub.publish(old)
+    assert ros.spin_until(lambda: "pose target 0 (step 0) dropped" in ros.log_of(proc), timeout=10), ros.log_of(proc)
+    assert not commands
+    fresh = PoseTarget(index=0, step=1)
+    fresh.header.stamp = node.get_clock().now().to_msg()
+    pose_pub.publish(fresh)
+    assert ros.spin_until(lambda: len(commands) == 1, timeout=10), ros.log_of(proc)
+    assert ros.stop(proc) == 0
+
+
 def test_bad_port_fails_configure_with_one_line(ros):
     proc = ros.start("valve_driver_node", parameters={"port": "/dev/does-not-exist", "autostart": True,
                                                       "retries": 0})
