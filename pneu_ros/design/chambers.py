@@ -213,7 +213,7 @@ class ChamberLayout:
         """
         from ..atomic import atomic_path, write_text_atomic
         from ..mesh import write_surface, write_tet_mesh
-        from .rigid import tet_deformation_gradients
+        from ..mesh.tetmesh import tet_deformation_gradients
 
         out = Path(directory)
         out.mkdir(parents=True, exist_ok=True)
@@ -403,8 +403,9 @@ def always_rigid_tets(rest: NDArray[np.float64], deformed: tuple[NDArray[np.floa
                       surface_rest: NDArray[np.float64], surface_targets: tuple[NDArray[np.float64], ...],
                       faces: NDArray[np.int64], params: ChamberParams) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
     """Always-rigid tets ``(m,)`` and always-rigid boundary facets ``(f,)`` (paper Sec. 4.2)."""
-    from .rigid import (adjacency_matrix, greedy_clusters, rigid_cluster_mask, tet_adjacency,
-                        tet_deformation_gradients, triangle_adjacency, triangle_deformation_gradients)
+    from ..mesh.tetmesh import tet_deformation_gradients
+    from .rigid import (adjacency_matrix, greedy_clusters, rigid_cluster_mask, tet_adjacency, triangle_adjacency,
+                        triangle_deformation_gradients)
 
     tet_graph = adjacency_matrix(tet_adjacency(tets), len(tets))
     face_graph = adjacency_matrix(triangle_adjacency(faces), len(faces))
@@ -672,7 +673,8 @@ def build_chamber_layout(rest_vertices: NDArray[np.float64], faces: NDArray[np.i
     """
     from ..mesh import tetrahedralize
     from ._chamber_strain import chamber_strain_field, vertex_gradients
-    from .rigid import tet_adjacency, tet_deformation_gradients
+    from ..mesh.tetmesh import tet_deformation_gradients
+    from .rigid import tet_adjacency
     from scipy.spatial import cKDTree
 
     import time

@@ -273,15 +273,11 @@ def chamber_deformation_gradients(tet_vertices: np.ndarray, tets: np.ndarray, de
     if np.any(missing):
         centroid = tet_vertices[tets].mean(axis=1)
         located[missing] = cKDTree(centroid).query(points[missing])[1]
-    rest = tet_vertices[tets[located]]
-    rest_edges = np.stack([rest[:, 1] - rest[:, 0], rest[:, 2] - rest[:, 0], rest[:, 3] - rest[:, 0]], axis=-1)
-    rest_inverse = np.linalg.inv(rest_edges)
-    out = []
-    for x in deformed:
-        d = np.asarray(x)[tets[located]]
-        d_edges = np.stack([d[:, 1] - d[:, 0], d[:, 2] - d[:, 0], d[:, 3] - d[:, 0]], axis=-1)
-        out.append(d_edges @ rest_inverse)
-    return np.array(out)
+    from ..mesh.tetmesh import edge_matrices, tet_deformation_gradients
+
+    chosen = tets[located]
+    rest_inverse = np.linalg.inv(edge_matrices(tet_vertices, chosen))
+    return np.array([tet_deformation_gradients(tet_vertices, np.asarray(x), chosen, rest_inverse) for x in deformed])
 
 
 def principal_directions_for_chamber(vertices: np.ndarray, faces: np.ndarray, gradients: np.ndarray,

@@ -1,4 +1,4 @@
-"""Deformation gradients and the rigid-region detection of paper Sec. 4.2.
+"""Surface deformation gradients and the rigid-region detection of paper Sec. 4.2 (tet F: pneu_ros.mesh.tetmesh).
 
 The greedy clustering grows each region from a random (seeded) seed element over element
 adjacency, merging a neighbour ``m`` when ``||F_seed - F_m||_F^2 <= threshold``; a cluster is
@@ -15,14 +15,6 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 from scipy import sparse
-
-
-def tet_deformation_gradients(rest: NDArray[np.float64], deformed: NDArray[np.float64],
-                              tets: NDArray[np.int64]) -> NDArray[np.float64]:
-    """Deformation gradients ``(m, 3, 3)`` of tets ``(m, 4)`` from ``rest`` to ``deformed`` ``(n, 3)``."""
-    rest_edges = (rest[tets[:, 1:]] - rest[tets[:, :1]]).transpose(0, 2, 1)
-    deformed_edges = (deformed[tets[:, 1:]] - deformed[tets[:, :1]]).transpose(0, 2, 1)
-    return deformed_edges @ np.linalg.inv(rest_edges)
 
 
 def triangle_deformation_gradients(rest: NDArray[np.float64], deformed: NDArray[np.float64],

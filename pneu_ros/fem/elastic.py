@@ -65,7 +65,7 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError
-from ..mesh.tetmesh import TetMesh
+from ..mesh.tetmesh import TetMesh, edge_matrices, tet_deformation_gradients
 from .assembly import SparsePattern
 
 Projection = Literal["none", "project"]
@@ -273,12 +273,12 @@ class ElasticModel:
             raise InputError(f"stabilization: must lie in [0, 1), got {stabilization}")
         self.stabilization = stabilization if element != "linear" else 0.0
         m = mesh.n_tets
-        rest = mesh.vertices[mesh.tets]
-        dm = np.stack([rest[:, 1] - rest[:, 0], rest[:, 2] - rest[:, 0], rest[:, 3] - rest[:, 0]], axis=2)
+        dm = edge_matrices(mesh.vertices, mesh.tets)
         self.rest_volumes = _det3(dm) / 6.0
         if np.any(self.rest_volumes <= 0):
             raise InputError(f"tet mesh: {int(np.sum(self.rest_volumes <= 0))} tets have non-positive rest volume")
         dm_inv = np.linalg.inv(dm)
+        self._rest_inverse = dm_inv
         self.shape_gradients = np.concatenate([-dm_inv.sum(axis=1, keepdims=True), dm_inv], axis=1)  # (m, 4, 3)
         self.dofs = (3 * mesh.tets[:, :, None] + np.arange(3)).reshape(m, 12)
         self._gg = np.einsum("taj,tbj->tab", self.shape_gradients, self.shape_gradients)
@@ -356,8 +356,7 @@ class ElasticModel:
 
     def deformation_gradients(self, x: ArrayLike) -> NDArray[np.float64]:
         """``F (m, 3, 3)`` of every tet at positions ``x``."""
-        corners = self._positions(x)[self.mesh.tets]
-        return np.matmul(corners.transpose(0, 2, 1), self.shape_gradients)  # sum_a x_a g_a^T
+        return tet_deformation_gradients(self.mesh.vertices, self._positions(x), self.mesh.tets, self._rest_inverse)
 
     def det_f(self, x: ArrayLike) -> NDArray[np.float64]:
         """``det F (m,)``; ≤ 0 means an inverted tet."""

@@ -41,7 +41,7 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError
-from ..mesh.tetmesh import TetMesh, signed_tet_volumes
+from ..mesh.tetmesh import TetMesh, edge_matrices, signed_tet_volumes
 from .assembly import SparsePattern
 from .elastic import ELEMENTS, QUADRATIC_ELEMENTS, ElasticModel, _cofactor, _det3, lame_parameters, per_tet_material
 
@@ -151,9 +151,7 @@ class QuadraticModel:
         self.rest_volumes = signed_tet_volumes(mesh.vertices, mesh.tets)
         if np.any(self.rest_volumes <= 0):
             raise InputError(f"tet mesh: {int(np.sum(self.rest_volumes <= 0))} tets have non-positive rest volume")
-        rest = mesh.vertices[mesh.tets]
-        dm = np.stack([rest[:, 1] - rest[:, 0], rest[:, 2] - rest[:, 0], rest[:, 3] - rest[:, 0]], axis=2)
-        dm_inv = np.linalg.inv(dm)
+        dm_inv = np.linalg.inv(edge_matrices(mesh.vertices, mesh.tets))
         linear_gradients = np.concatenate([-dm_inv.sum(axis=1, keepdims=True), dm_inv], axis=1)  # (m, 4, 3)
         derivatives = np.stack([shape_function_derivatives(point) for point in GAUSS_POINTS])  # (Q, 10, 4)
         # g[q, t, a] = Σ_k dN_a/dλ_k ∇λ_k: (Q, m, 10, 3); the element is affine, so ∇λ is constant.

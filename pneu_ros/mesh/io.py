@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from ..atomic import atomic_path
 from ..errors import InputError
 from ..units import length_scale
-from .tetmesh import TetMesh
+from .tetmesh import TetMesh, signed_tet_volumes
 
 SURFACE_SUFFIXES = (".obj", ".stl", ".ply", ".msh", ".vtu")
 TET_SUFFIXES = (".msh", ".vtu")
@@ -116,8 +116,7 @@ def read_tet_mesh(path: str | os.PathLike[str], units: str = "mm") -> TetMesh:
             region = np.concatenate([np.asarray(mesh.cell_data[key][k]).reshape(-1) for k in blocks]).astype(np.int64)
             break
     vertices = np.asarray(mesh.points, dtype=np.float64)[:, :3] * scale
-    x = vertices[tets]
-    det = np.einsum("ti,ti->t", np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]), x[:, 3] - x[:, 0])
+    det = signed_tet_volumes(vertices, tets)
     if np.any(det == 0):
         raise InputError(f"{p}: {int(np.sum(det == 0))} degenerate (zero-volume) tets")
     tets[det < 0] = tets[det < 0][:, [0, 2, 1, 3]]

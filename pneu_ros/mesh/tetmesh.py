@@ -28,6 +28,22 @@ def signed_tet_volumes(vertices: NDArray[np.float64], tets: NDArray[np.int64]) -
     return np.einsum("ti,ti->t", np.cross(e1, e2), e3) / 6.0
 
 
+def edge_matrices(points: NDArray[np.float64], tets: NDArray[np.int64]) -> NDArray[np.float64]:
+    """``(m, 3, 3)`` per tet, the columns ``x1 - x0, x2 - x0, x3 - x0`` (m) of its corners in ``points (n, 3)``."""
+    corners = points[tets]
+    return (corners[:, 1:] - corners[:, :1]).transpose(0, 2, 1)
+
+
+def tet_deformation_gradients(rest: NDArray[np.float64], deformed: NDArray[np.float64], tets: NDArray[np.int64],
+                              rest_inverse: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+    """Deformation gradients ``F (m, 3, 3)`` of tets ``(m, 4)`` from ``rest`` to ``deformed`` ``(n, 3)``:
+    ``F = D_s D_m^{-1}`` with D the edge matrices (:func:`edge_matrices`). The one implementation of
+    F for linear tets; ``rest_inverse`` (``D_m^{-1}``, ``(m, 3, 3)``) may be passed when it is cached."""
+    if rest_inverse is None:
+        rest_inverse = np.linalg.inv(edge_matrices(rest, tets))
+    return np.matmul(edge_matrices(deformed, tets), rest_inverse)
+
+
 def boundary_faces_of(tets: NDArray[np.int64]) -> NDArray[np.int64]:
     """Triangles ``(f, 3) int64`` that belong to exactly one tet, oriented outward.
 

@@ -17,8 +17,9 @@ from pneu_ros.design._chamber_strain import violated_facets
 from pneu_ros.design.chambers import (ChamberParams, anchored_vertices, boundary_facet_owners,
                                       chamber_clusters, check_strain_directions, validate_inputs)
 from pneu_ros.design.rigid import (adjacency_matrix, greedy_clusters, rigid_cluster_mask, tet_adjacency,
-                                   tet_deformation_gradients, triangle_adjacency, triangle_deformation_gradients)
+                                   triangle_adjacency, triangle_deformation_gradients)
 from pneu_ros.design.scenes import make_scene
+from pneu_ros.mesh import tet_deformation_gradients
 from pneu_ros.design.surfaces import (SurfaceParams, contour_chambers, rasterize_labels, refine_thickness,
                                       wall_clearance)
 from pneu_ros.errors import InputError, RefusedError
