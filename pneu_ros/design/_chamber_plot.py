@@ -7,6 +7,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..mesh.labels import ChamberLabel
+
 if TYPE_CHECKING:
     from .chambers import ChamberLayout
 
@@ -53,7 +55,7 @@ def plot_layout(layout: "ChamberLayout", path: str | os.PathLike[str], max_point
     shown = np.concatenate([other, chamber])
 
     def colours(labels: np.ndarray) -> list[str]:
-        return [("#7f7f7f" if v == -2 else "#e8e0c8" if v == -1 else CHAMBER_COLOURS[v % len(CHAMBER_COLOURS)])
+        return [("#7f7f7f" if v == ChamberLabel.ALWAYS_RIGID else "#e8e0c8" if v == ChamberLabel.SOFT else CHAMBER_COLOURS[v % len(CHAMBER_COLOURS)])
                 for v in labels]
 
     n_targets = min(4, len(layout.deformed))

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..mesh.labels import ChamberLabel
+
 MM = 1e-3
 
 
@@ -124,7 +126,7 @@ def make_synthetic_layout(kind: str = "stretch", coarse: bool = True, two_chambe
     chambers = tuple(capsule_surface(r, length, chamber_edge, c) for r, length, c in specs)
     centroid = tet.vertices[tet.tets].mean(axis=1)
     label = np.full(len(tet.tets), -1, dtype=np.int64)
-    label[np.abs(centroid[:, 2]) > height / 2 - 8 * MM] = -2
+    label[np.abs(centroid[:, 2]) > height / 2 - 8 * MM] = ChamberLabel.ALWAYS_RIGID
     for c, (r, length, center) in enumerate(specs):
         label[_inside_capsule(centroid, r, length, center)] = c
     deformed = (_deform(tet.vertices, kind, height, radius),)

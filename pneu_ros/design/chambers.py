@@ -27,12 +27,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError, RefusedError
+from ..mesh.labels import ChamberLabel
 from ..mesh.tetmesh import TetMesh
 
 Surface = tuple[NDArray[np.float64], NDArray[np.int64]]
 
-LABEL_ALWAYS_RIGID = -2
-LABEL_SOFT = -1
+LABEL_ALWAYS_RIGID = ChamberLabel.ALWAYS_RIGID
+LABEL_SOFT = ChamberLabel.SOFT
 
 
 @dataclasses.dataclass(frozen=True)

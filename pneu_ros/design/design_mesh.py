@@ -38,12 +38,13 @@ from scipy.spatial import ConvexHull, cKDTree
 
 from ..errors import InputError
 from ..mesh import TetMesh
+from ..mesh.labels import ChamberLabel, TetKind
 from ._frame_geometry import locate_points
 from .frame import FrameParams, FrameStructure
 
-KIND_SOFT = 0
-KIND_RIGID = 1
-KIND_FRAME = 2
+KIND_SOFT = TetKind.SOFT
+KIND_RIGID = TetKind.RIGID
+KIND_FRAME = TetKind.FRAME
 
 REGION_OTHER = 0
 REGION_LAYER = 1
@@ -254,7 +255,7 @@ def build_design_mesh(layout: Any, frame: FrameStructure, params: FrameParams | 
     first = layout.tet_mesh
     label = np.asarray(layout.tet_label)
     located = locate_points(first.vertices, first.tets, centroid)
-    rigid = (located >= 0) & (label[np.maximum(located, 0)] == -2)
+    rigid = (located >= 0) & (label[np.maximum(located, 0)] == ChamberLabel.ALWAYS_RIGID)
     tet_kind = np.zeros(mesh.n_tets, dtype=np.int8)
     tet_kind[rigid] = KIND_RIGID
     tet_kind[tet_group >= 0] = KIND_FRAME  # frame wins: its material is optimized

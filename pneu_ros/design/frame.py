@@ -39,6 +39,7 @@ import numpy as np
 
 from ..config import check_ranges
 from ..errors import InputError
+from ..mesh.labels import ChamberLabel
 from ._frame_field import SurfaceField, face_frames, smooth_principal_field, tangent_green_strain
 from ._frame_geometry import frame_layer, locate_points, smoothed_vertex_normals
 from ._frame_quads import QuadLayout, extract_quad_layout, split_long_edges
@@ -533,7 +534,8 @@ def build_frame_from_layout(layout: Any, params: FrameParams = FrameParams()) ->
         directions.append(major)
         eigenvalues.append(ev)
         targets.append(target)
-    rigid = mesh.vertices[mesh.tets[labels == -2]].mean(axis=1) if np.any(labels == -2) else None
+    always_rigid = labels == ChamberLabel.ALWAYS_RIGID
+    rigid = mesh.vertices[mesh.tets[always_rigid]].mean(axis=1) if np.any(always_rigid) else None
     return build_frame(layout.chamber_surfaces, directions, eigenvalues, layout.rest_vertices, layout.faces,
                        rigid_points=rigid, params=params, chamber_targets=targets)
 

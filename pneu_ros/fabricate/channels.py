@@ -33,6 +33,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 
 from ..errors import InputError, RefusedError
 from ..mesh import TET_FACES, TetMesh
+from ..mesh.labels import TetKind
 from .parts import face_neighbors
 
 
@@ -235,7 +236,7 @@ def route_channels(mesh: TetMesh, youngs_modulus: ArrayLike, tet_kind: ArrayLike
     low, high = modulus_range if modulus_range is not None else (float(e.min()), float(e.max()))
     stiffness = np.clip((np.log(e) - np.log(low)) / max(np.log(high) - np.log(low), 1e-12), 0.0, 1.0)
     cost = 1.0 + (params.soft_cost - 1.0) * (1.0 - stiffness)
-    cost[kind == 2] = params.frame_cost
+    cost[kind == TetKind.FRAME] = params.frame_cost
 
     neighbors = face_neighbors(mesh.tets)
     rows = np.repeat(np.arange(mesh.n_tets), 4)

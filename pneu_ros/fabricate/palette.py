@@ -18,6 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..config import config_path, load_yaml
 from ..errors import InputError
+from ..mesh.labels import TetKind
 
 ROLES = ("soft_base", "rigid_base", "blend")
 
@@ -175,11 +176,11 @@ def quantize_design(palette: Palette, youngs_modulus: ArrayLike, tet_kind: Array
                          f"len(tet_group) = {len(group)} must be equal")
     if np.any((kind < 0) | (kind > 2)):
         raise InputError("tet_kind: values must be 0 (soft), 1 (rigid) or 2 (frame)")
-    if np.any((kind == 2) & (group < 0)):
+    if np.any((kind == TetKind.FRAME) & (group < 0)):
         raise InputError("tet_group: every frame tet (kind 2) needs a group index >= 0")
-    material = np.where(kind == 1, palette.rigid_index, palette.soft_index).astype(np.int64)
+    material = np.where(kind == TetKind.RIGID, palette.rigid_index, palette.soft_index).astype(np.int64)
     n_groups = int(group.max()) + 1 if np.any(group >= 0) else 0
-    frame = kind == 2
+    frame = kind == TetKind.FRAME
     counts = np.bincount(group[frame], minlength=n_groups)
     # Groups are optimized as one value; average in log E in case a caller blended per tet.
     log_sum = np.bincount(group[frame], weights=np.log(np.where(frame, e, 1.0)[frame]), minlength=n_groups)
