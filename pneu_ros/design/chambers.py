@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from ..errors import InputError, RefusedError
 from ..mesh.labels import ChamberLabel
-from ..mesh.tetmesh import TetMesh
+from ..mesh.tetmesh import TET_FACES, TetMesh
 
 Surface = tuple[NDArray[np.float64], NDArray[np.int64]]
 
@@ -387,7 +387,7 @@ def boundary_facet_owners(tets: NDArray[np.int64], faces: NDArray[np.int64], n_v
         s = np.sort(tri, axis=1).astype(np.int64)
         return (s[:, 0] * n_vertices + s[:, 1]) * n_vertices + s[:, 2]
 
-    tet_faces = tets[:, [[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]]].reshape(-1, 3)
+    tet_faces = tets[:, TET_FACES].reshape(-1, 3)  # matched by sorted keys: orientation does not matter
     tet_keys = key(tet_faces)
     order = np.argsort(tet_keys)
     face_keys = key(faces)

@@ -37,7 +37,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, cKDTree
 
 from ..errors import InputError
-from ..mesh import TetMesh
+from ..mesh import TET_FACES, TetMesh
 from ..mesh.labels import ChamberLabel, TetKind
 from ._frame_geometry import locate_points
 from .frame import FrameParams, FrameStructure
@@ -166,7 +166,7 @@ def tet_quality(vertices: np.ndarray, tets: np.ndarray) -> dict[str, float]:
     """Minimum dihedral angle (degrees) and radius-edge ratio (circumradius / shortest edge)."""
     x = vertices[tets]
     # Face normals of the 4 faces; dihedral angle at each of the 6 edges.
-    faces = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
+    faces = TET_FACES
     n = np.cross(x[:, faces[:, 1]] - x[:, faces[:, 0]], x[:, faces[:, 2]] - x[:, faces[:, 0]])
     n /= np.maximum(np.linalg.norm(n, axis=2), 1e-300)[:, :, None]
     pairs = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)]

@@ -16,6 +16,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import sparse
 
+from ..mesh.tetmesh import TET_FACES
+
 
 def triangle_deformation_gradients(rest: NDArray[np.float64], deformed: NDArray[np.float64],
                                    faces: NDArray[np.int64]) -> NDArray[np.float64]:
@@ -40,7 +42,7 @@ def triangle_deformation_gradients(rest: NDArray[np.float64], deformed: NDArray[
 
 def tet_adjacency(tets: NDArray[np.int64]) -> NDArray[np.int64]:
     """Pairs ``(p, 2) int64`` of tets sharing a face."""
-    faces = np.sort(tets[:, [[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]]].reshape(-1, 3), axis=1)
+    faces = np.sort(tets[:, TET_FACES].reshape(-1, 3), axis=1)
     owner = np.repeat(np.arange(len(tets)), 4)
     return _pairs_sharing(faces, owner)
 
