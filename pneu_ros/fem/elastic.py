@@ -58,7 +58,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 from collections.abc import Sequence
-from typing import Literal
+from typing import Literal, Self
 
 import numpy as np
 import scipy.sparse as sp
@@ -242,7 +242,67 @@ class _Evaluation:
     compliance: NDArray[np.float64] | None = None  # c_a, m^3/Pa (nodal element)
 
 
-class ElasticModel:
+class TetModelBase:
+    """What every tet model shares: positions, dofs, the sparse pattern, material copies, the Hessian.
+
+    Subclasses set ``mesh`` (with ``vertices``, ``n_vertices``) and ``_pattern = None``, and define
+    ``_set_material``, ``coupling_sets`` and ``hessian_blocks``.
+    """
+
+    mesh: TetMesh
+    poisson_ratio: NDArray[np.float64]
+    _pattern: SparsePattern | None
+
+    def _set_material(self, youngs_modulus: ArrayLike, poisson_ratio: ArrayLike) -> None:
+        raise NotImplementedError
+
+    def coupling_sets(self, upper: bool) -> tuple[list[NDArray[np.int64]], list[tuple[NDArray[np.int64], NDArray[np.int64]] | None]]:
+        raise NotImplementedError
+
+    def hessian_blocks(self, x: ArrayLike, pairs: Sequence[tuple[NDArray[np.int64], NDArray[np.int64]]],
+                       upper: bool, projection: Projection = "none", reuse_buffer: bool = False
+                       ) -> list[NDArray[np.float64]]:
+        raise NotImplementedError
+
+    def with_youngs_modulus(self, youngs_modulus: ArrayLike) -> Self:
+        """A copy with new E (Pa, scalar or (m,)) sharing the geometry and sparse pattern."""
+        return self.with_material(youngs_modulus, self.poisson_ratio)
+
+    def with_material(self, youngs_modulus: ArrayLike, poisson_ratio: ArrayLike) -> Self:
+        """A copy with new E (Pa) and ν (each scalar or (m,)) sharing the geometry and pattern."""
+        other = copy.copy(self)
+        other._set_material(youngs_modulus, poisson_ratio)
+        return other
+
+    @property
+    def rest_vertices(self) -> NDArray[np.float64]:
+        return self.mesh.vertices
+
+    @property
+    def n_dofs(self) -> int:
+        return 3 * self.mesh.n_vertices
+
+    @property
+    def pattern(self) -> SparsePattern:
+        """The full Hessian's sparse pattern, built on first use and shared by copies."""
+        if self._pattern is None:
+            sets, pairs = self.coupling_sets(upper=False)
+            self._pattern = SparsePattern(self.mesh.n_vertices, sets, pairs=pairs)
+        return self._pattern
+
+    def _positions(self, x: ArrayLike) -> NDArray[np.float64]:
+        x = np.asarray(x, dtype=np.float64)
+        if x.size != self.n_dofs:
+            raise InputError(f"positions: expected {self.mesh.n_vertices} x 3 values, got shape {x.shape}")
+        return x.reshape(-1, 3)
+
+    def hessian(self, x: ArrayLike, projection: Projection = "none") -> sp.csr_matrix:
+        """∂²E_elas/∂x² as ``(3n, 3n)`` CSR, N/m, over the shared pattern."""
+        blocks = self.hessian_blocks(x, self.pattern.pairs, False, projection, reuse_buffer=True)
+        return self.pattern.matrix(self.pattern.assemble(blocks))
+
+
+class ElasticModel(TetModelBase):
     """Neo-Hookean tet mesh with per-tet E and ν: energy, gradient, Hessian and material derivatives.
 
     Args:
@@ -304,29 +364,11 @@ class ElasticModel:
         self._lam_nodal = (1.0 - self.stabilization) * self.lam
         self._lam_element = self.stabilization * self.lam if self.coupling is not None else self.lam
 
-    def with_youngs_modulus(self, youngs_modulus: ArrayLike) -> "ElasticModel":
-        """A copy with new E (Pa, scalar or (m,)) sharing the geometry and sparse pattern."""
-        return self.with_material(youngs_modulus, self.poisson_ratio)
-
-    def with_material(self, youngs_modulus: ArrayLike, poisson_ratio: ArrayLike) -> "ElasticModel":
-        """A copy with new E (Pa) and ν (each scalar or (m,)) sharing the geometry and pattern."""
-        other = copy.copy(self)
-        other._set_material(youngs_modulus, poisson_ratio)
-        return other
-
     def restricted_to(self, keep: NDArray[np.bool_]) -> "ElasticModel":
         """The model of the tets ``keep (m,) bool`` only (same vertices, material and element)."""
         mesh = TetMesh(self.mesh.vertices, self.mesh.tets[keep], self.mesh.region[keep])
         return ElasticModel(mesh, self.youngs_modulus[keep], self.poisson_ratio[keep], self.lame, self.element,
                             self.stabilization)
-
-    @property
-    def rest_vertices(self) -> NDArray[np.float64]:
-        return self.mesh.vertices
-
-    @property
-    def n_dofs(self) -> int:
-        return 3 * self.mesh.n_vertices
 
     def coupling_sets(self, upper: bool) -> tuple[list[NDArray[np.int64]], list[tuple[NDArray[np.int64], NDArray[np.int64]] | None]]:
         """Element sets and explicit local pairs of the Hessian's pattern (see :class:`SparsePattern`).
@@ -339,21 +381,7 @@ class ElasticModel:
         node_pairs = self.coupling.star_pairs(upper)[0]
         return [self.mesh.tets, node_pairs], [None, (np.array([0]), np.array([1]))]
 
-    @property
-    def pattern(self) -> SparsePattern:
-        """The full Hessian's sparse pattern, built on first use and shared by copies."""
-        if self._pattern is None:
-            sets, pairs = self.coupling_sets(upper=False)
-            self._pattern = SparsePattern(self.mesh.n_vertices, sets, pairs=pairs)
-        return self._pattern
-
     # --- kinematics -----------------------------------------------------------------------
-    def _positions(self, x: ArrayLike) -> NDArray[np.float64]:
-        x = np.asarray(x, dtype=np.float64)
-        if x.size != self.n_dofs:
-            raise InputError(f"positions: expected {self.mesh.n_vertices} x 3 values, got shape {x.shape}")
-        return x.reshape(-1, 3)
-
     def deformation_gradients(self, x: ArrayLike) -> NDArray[np.float64]:
         """``F (m, 3, 3)`` of every tet at positions ``x``."""
         return tet_deformation_gradients(self.mesh.vertices, self._positions(x), self.mesh.tets, self._rest_inverse)
@@ -539,11 +567,6 @@ class ElasticModel:
         if self.coupling is not None:
             blocks.append(self._star_blocks(ev, upper))
         return blocks
-
-    def hessian(self, x: ArrayLike, projection: Projection = "none") -> sp.csr_matrix:
-        """∂²E_elas/∂x² as ``(3n, 3n)`` CSR, N/m, over the shared pattern."""
-        blocks = self.hessian_blocks(x, self.pattern.pairs, False, projection, reuse_buffer=True)
-        return self.pattern.matrix(self.pattern.assemble(blocks))
 
     def energy_gradient_hessian(self, x: ArrayLike, projection: Projection = "none"
                                 ) -> tuple[float, NDArray[np.float64], sp.csr_matrix]:

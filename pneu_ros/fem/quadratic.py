@@ -33,17 +33,16 @@ to the 30x30 element Hessian; the mean-dilatation form adds
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Sequence
 
 import numpy as np
-import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError
 from ..mesh.tetmesh import TetMesh, edge_matrices, signed_tet_volumes
 from .assembly import SparsePattern
-from .elastic import ELEMENTS, QUADRATIC_ELEMENTS, ElasticModel, _cofactor, _det3, lame_parameters, per_tet_material
+from .elastic import (ELEMENTS, QUADRATIC_ELEMENTS, ElasticModel, TetModelBase, _cofactor, _det3, lame_parameters,
+                      per_tet_material)
 
 # Local edges of a tet; edge e's node is local node 4 + e.
 TET_EDGES = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]], dtype=np.int64)
@@ -126,7 +125,7 @@ class QuadraticTetMesh:
         return np.concatenate([points, points[self.edges].mean(axis=1)])
 
 
-class QuadraticModel:
+class QuadraticModel(TetModelBase):
     """Neo-Hookean P2 tets with per-tet E and ν; the interface of :class:`ElasticModel` that
     :class:`~pneu_ros.fem.equilibrium.EquilibriumSolver` uses, over the P2 nodes.
 
@@ -169,40 +168,11 @@ class QuadraticModel:
         self.poisson_ratio = nu
         self.mu, self.lam = lame_parameters(e, nu, self.lame)
 
-    def with_material(self, youngs_modulus: ArrayLike, poisson_ratio: ArrayLike) -> QuadraticModel:
-        """A copy with new E (Pa) and ν sharing the geometry and pattern."""
-        other = copy.copy(self)
-        other._set_material(youngs_modulus, poisson_ratio)
-        return other
-
-    def with_youngs_modulus(self, youngs_modulus: ArrayLike) -> QuadraticModel:
-        return self.with_material(youngs_modulus, self.poisson_ratio)
-
-    @property
-    def rest_vertices(self) -> NDArray[np.float64]:
-        return self.mesh.vertices
-
-    @property
-    def n_dofs(self) -> int:
-        return 3 * self.mesh.n_vertices
-
     def coupling_sets(self, upper: bool) -> tuple[list[NDArray[np.int64]], list[None]]:
         """The Hessian's one element set: the 10-node tets."""
         return [self.mesh.tets], [None]
 
-    @property
-    def pattern(self) -> SparsePattern:
-        if self._pattern is None:
-            self._pattern = SparsePattern(self.mesh.n_vertices, [self.mesh.tets])
-        return self._pattern
-
     # --- kinematics -----------------------------------------------------------------------
-    def _positions(self, x: ArrayLike) -> NDArray[np.float64]:
-        x = np.asarray(x, dtype=np.float64)
-        if x.size != self.n_dofs:
-            raise InputError(f"positions: expected {self.mesh.n_vertices} x 3 values, got shape {x.shape}")
-        return x.reshape(-1, 3)
-
     def deformation_gradients(self, x: ArrayLike) -> NDArray[np.float64]:
         """``F (Q, m, 3, 3)`` at every tet's Gauss points."""
         nodes = self._positions(x)[self.mesh.tets]  # (m, 10, 3)
@@ -323,11 +293,6 @@ class QuadraticModel:
                 temporary *= c4
                 block += temporary
         return [out.transpose(3, 0, 1, 2)]
-
-    def hessian(self, x: ArrayLike) -> sp.csr_matrix:
-        """∂²E_elas/∂x² ``(3N, 3N)`` CSR, N/m."""
-        pattern = self.pattern
-        return pattern.matrix(pattern.assemble(self.hessian_blocks(x, pattern.pairs, False)))
 
 
 def elastic_model(mesh: TetMesh, youngs_modulus: ArrayLike, poisson_ratio: ArrayLike, lame: str = "paper",
