@@ -7,8 +7,8 @@ stiff in bending (56 % too little inflation on the bench cylinder at 12.7k tets;
 A quadratic tet has a linear F inside each element and converges a full order faster. It costs
 about 7x the unknowns (one node per edge as well as per vertex) and a far denser factor, which
 is too much inside the optimizer's loop, so it is used where one accurate forward solve
-matters: ``pneu simulate --element quadratic_mean_dilatation``, ``simulate_bundle(...,
-element=)``, and the converged references of the tests and benchmarks.
+matters: ``pneu simulate --element quadratic_mean_dilatation``, and the converged references
+of the tests and benchmarks (``benchmarks/bench_reference.py`` for a design).
 
 Geometry is straight-sided (the edge nodes start at the edge midpoints), so the rest shape is
 exactly the tet mesh's; the chamber surfaces become 6-node triangles (see

@@ -258,10 +258,9 @@ def _bundle_solver(bundle: DesignBundle, element: str | None = None):  # type: i
 
 
 def simulate_bundle(bundle: DesignBundle, pressures: ArrayLike, fem_params: Any = None,
-                    x0: NDArray[np.float64] | None = None, element: str | None = None
+                    x0: NDArray[np.float64] | None = None
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64], bool]:
-    """Simulate the design at gauge ``pressures (C,)`` Pa, with the bundle's tet element or
-    ``element`` (e.g. ``"quadratic_mean_dilatation"``, the converged reference).
+    """Simulate the design at gauge ``pressures (C,)`` Pa with the bundle's tet element.
 
     Returns ``(outer surface vertices (n_outer, 3) m, chamber volumes (C,) m^3, converged)``.
     A floating body is rigidly aligned to its rest shape.
@@ -271,7 +270,7 @@ def simulate_bundle(bundle: DesignBundle, pressures: ArrayLike, fem_params: Any 
     p = np.asarray(pressures, dtype=np.float64).reshape(-1)
     if len(p) != len(bundle.chamber_faces):
         raise InputError(f"pressures: got {len(p)} values for {len(bundle.chamber_faces)} chambers")
-    solver = _bundle_solver(bundle, element)
+    solver = _bundle_solver(bundle)
     if not np.any(p):
         rest = bundle.mesh.vertices
         return rest[: bundle.n_outer].copy(), solver.chamber_volumes(solver.model.rest_vertices), True
