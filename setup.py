@@ -13,8 +13,18 @@ PACKAGE = "pneu_ros"
 HERE = Path(__file__).resolve().parent
 
 
-def files_under(folder: str) -> list[str]:
-    return sorted(str(p.relative_to(HERE)) for p in (HERE / folder).rglob("*") if p.is_file())
+def files_under(folder: str, skip: tuple[str, ...] = ()) -> list[str]:
+    """The files under ``folder``, relative to this directory; ``skip`` names subfolders to leave out."""
+    return sorted(str(p.relative_to(HERE)) for p in (HERE / folder).rglob("*")
+                  if p.is_file() and not any(part in skip for part in p.relative_to(HERE / folder).parts))
+
+
+def data_files_under(folder: str, skip: tuple[str, ...] = ()) -> list[tuple[str, list[str]]]:
+    """``data_files`` entries that install ``folder`` as share/pneu_ros/<folder>, subfolders kept."""
+    by_dir: dict[str, list[str]] = {}
+    for file in files_under(folder, skip):
+        by_dir.setdefault(str(Path(f"share/{PACKAGE}") / Path(file).parent), []).append(file)
+    return sorted(by_dir.items())
 
 
 NODES = ("design_node", "simulation_node", "pose_sequencer_node", "valve_driver_node")
@@ -44,8 +54,11 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/config", files_under("config")),
-        (f"share/{PACKAGE}/launch", files_under("launch")),
+        *data_files_under("config"),
+        *data_files_under("launch"),
+        # The firmware's sources (not its build): `pneu firmware build` and the protocol table
+        # read them from here in an install.
+        *data_files_under("firmware", skip=("build",)),
     ],
     install_requires=install_requirements(),
     zip_safe=True,

@@ -9,7 +9,8 @@ serial:
   backoff_s: 0.1           # first reopen delay, doubled up to backoff_max_s
   backoff_max_s: 2.0
   open_settle_s: 2.0       # a real Uno resets when the port opens; its bootloader runs ~1.6 s
-  heartbeat_interval_s: 0.25
+  heartbeat_interval_s: 0.08 # <= heartbeat_ms / 3: three beats per watchdog timeout, so one beat
+                             # 170 ms late (a loaded scheduler) still does not vent
 
 # Interlock limits sent with SET_LIMITS after HELLO. The firmware refuses values outside
 # firmware/limits.h [floor, ceiling]; nothing can switch an interlock off. valve_driver_node's
@@ -18,7 +19,9 @@ limits:
   max_pulse_ms: 2000       # longest single pulse
   inflate_budget_ms: 10000 # cumulative inflate time per chamber between full vents
   min_off_ms: 20           # a valve stays closed at least this long
-  heartbeat_ms: 1000       # no valid frame this long: close inflation, open exhaust valves
+  heartbeat_ms: 250        # no valid frame this long: close inflation, open exhaust valves (every
+                           # exhaust is open <= heartbeat_ms + min_off_ms + ~1 ms = 271 ms after the
+                           # host's last frame: firmware/limits.h)
   full_vent_ms: 1500       # exhaust open this long re-zeroes the budget (and the observer); shorter: partial
   switch_gap_ms: 5         # break-before-make between a chamber's two valves
 

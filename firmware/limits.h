@@ -20,8 +20,15 @@
 #define LIMIT_MIN_OFF_MS_DEFAULT 20
 #define LIMIT_MIN_OFF_MS_FLOOR 5
 #define LIMIT_MIN_OFF_MS_CEILING 1000
-/* 3: no valid frame for this long vents every chamber. */
-#define LIMIT_HEARTBEAT_MS_DEFAULT 1000
+/* 3: no valid frame for this long vents every chamber. 250 ms: a soft chamber at several hundred
+ * kPa must not stay inflated long after the host has gone, and the vent must be complete within
+ * 300 ms of the host's last frame: 250 + min_off_ms 20 (an exhaust valve that closed just before
+ * the trip waits its off-time; an inflation valve closing costs only switch_gap_ms 5) + about
+ * 1 ms of loop pass and frame time = 271 ms worst case (tests/firmware/test_link_loss.py). The
+ * host beats every 80 ms (config/hardware.yaml heartbeat_interval_s), three beats per timeout:
+ * a healthy link trips only if the host's scheduler holds a beat back by more than 170 ms, far
+ * above the tens of ms seen under CPU load (benchmarks/bench_link_soak.py measures the gaps). */
+#define LIMIT_HEARTBEAT_MS_DEFAULT 250
 #define LIMIT_HEARTBEAT_MS_FLOOR 50
 #define LIMIT_HEARTBEAT_MS_CEILING 5000
 /* 4: an exhaust valve open this long without a break is a full vent (resets the budget). */

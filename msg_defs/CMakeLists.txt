@@ -21,6 +21,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/Simulate.srv"
   "srv/GetVolumeCurves.srv"
   "action/Design.action"
+  "action/PlaySequence.action"
   DEPENDENCIES builtin_interfaces std_msgs geometry_msgs shape_msgs action_msgs
 )
 

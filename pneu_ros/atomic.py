@@ -101,6 +101,12 @@ def check_creatable(path: str | os.PathLike[str], option: str = "-o") -> None:
         raise InputError(f"{option} {path}: cannot be created ({ancestor} is not a directory)")
     if not os.access(ancestor, os.W_OK | os.X_OK):
         raise InputError(f"{option} {path}: cannot be created ({ancestor} is not writable)")
+    # The staging copy beside it is named .NAME.atom-<pid>-<random>: that must fit too.
+    longest = os.pathconf(ancestor, "PC_NAME_MAX") - len(".atom-4194304-xxxxxxxx.")
+    for part in final.relative_to(ancestor).parts:
+        if len(os.fsencode(part)) > longest:
+            raise InputError(f"{option} {path}: cannot be created (name too long: {len(os.fsencode(part))} "
+                             f"bytes, at most {longest} here)")
 
 
 @contextlib.contextmanager

@@ -118,7 +118,9 @@ class BagWriter:
 
 
 def read_bag(path: str | os.PathLike[str], topics: Sequence[str] | None = None) -> Iterator[BagMessage]:
-    """Every message of a bag (mcap or sqlite3) in time order, still serialized."""
+    """Every message of a bag (mcap or sqlite3) in time order, still serialized; only those of
+    ``topics`` when given (a relative name is taken in the root namespace, where ``pneu bag
+    record`` resolves it: ``pneu/valve_commands`` is the bag's ``/pneu/valve_commands``)."""
     from .config import parse_bounded, read_text_bounded
 
     bag = Path(path)
@@ -131,7 +133,8 @@ def read_bag(path: str | os.PathLike[str], topics: Sequence[str] | None = None) 
         raise InputError(f"{metadata}: not rosbag2 metadata (no rosbag2_bagfile_information mapping)")
     try:
         with AnyReader([bag], default_typestore=project_typestore()) as reader:
-            connections = [c for c in reader.connections if topics is None or c.topic in topics]
+            wanted = None if topics is None else {topic if topic.startswith("/") else f"/{topic}" for topic in topics}
+            connections = [c for c in reader.connections if wanted is None or c.topic in wanted]
             if not connections:
                 return  # rosbags reads every connection when given none
             offered = {c.id: tuple(c.ext.offered_qos_profiles) if isinstance(c.ext, ConnectionExtRosbag2) else ()

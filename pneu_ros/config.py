@@ -30,6 +30,9 @@ _PACKAGE_ROOT = Path(__file__).resolve().parent
 MAX_INPUT_BYTES = 4 * 2**20
 MAX_NESTING = 64
 MAX_ALIASES = 64
+# Bound on a mesh file (surface or tet mesh), checked before it is read: 256 MiB holds a
+# 3-million-vertex OBJ scan, some 200 times the paper's largest input.
+MAX_MESH_BYTES = 256 * 2**20
 
 
 class _BoundedLoader(yaml.SafeLoader):
@@ -114,22 +117,32 @@ def read_text_bounded(path: str | os.PathLike[str]) -> str:
         raise InputError(f"{p}: not UTF-8 text (byte {exc.start})") from None
 
 
-def config_dir() -> Path:
-    """The directory holding the shipped configuration files.
+def shipped_dir(name: str, environment_variable: str) -> Path:
+    """A directory the package ships beside its code: ``config`` or ``firmware``.
 
-    ``$PNEU_CONFIG_DIR`` wins; then the source checkout's ``config/``; then the installed
-    ``share/pneu_ros/config`` of an ament/colcon install.
+    ``$environment_variable`` wins; then the source checkout's ``name/`` (a checkout has
+    setup.py beside the package); then ``share/pneu_ros/name`` under each ament prefix
+    (a colcon install), the venv or interpreter prefix (``pip install .``), and the folder
+    holding the package (``pip install --target``).
     """
-    env = os.environ.get("PNEU_CONFIG_DIR")
+    env = os.environ.get(environment_variable)
     if env:
         return Path(env)
-    candidates = [_PACKAGE_ROOT.parent / "config"]
-    prefix = Path(os.environ.get("VIRTUAL_ENV", "") or sys.prefix)
-    candidates.append(prefix / "share" / "pneu_ros" / "config")
+    checkout = _PACKAGE_ROOT.parent
+    candidates = [checkout / name] if (checkout / "setup.py").is_file() else []
+    prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    prefixes += [os.environ.get("VIRTUAL_ENV", "") or sys.prefix, str(checkout)]
+    candidates += [Path(prefix) / "share" / "pneu_ros" / name for prefix in prefixes]
     for candidate in candidates:
         if candidate.is_dir():
             return candidate
-    raise InputError(f"config directory not found; looked in {', '.join(map(str, candidates))}")
+    raise InputError(f"{name} directory not found; looked in {', '.join(map(str, candidates))} "
+                     f"(set {environment_variable} to choose one)")
+
+
+def config_dir() -> Path:
+    """The directory holding the shipped configuration files (``$PNEU_CONFIG_DIR`` wins)."""
+    return shipped_dir("config", "PNEU_CONFIG_DIR")
 
 
 def config_path(name: str) -> Path:
@@ -211,7 +224,11 @@ def load_design_config(path: str | os.PathLike[str] | None = None,
     ``optimize.max_pressure: supply`` (the default) becomes the rig's supply pressure
     (:func:`supply_pressure`), so that a design asks for nothing the rig cannot give.
     """
-    data = apply_overrides(load_yaml(path if path is not None else config_path("design.yaml")), overrides)
+    p = Path(path) if path is not None else config_path("design.yaml")
+    data = load_yaml(p)
+    if not data:  # an empty file would silently mean every default: more likely a mistake
+        raise InputError(f"{p}: holds no configuration sections (see config/design.yaml)")
+    data = apply_overrides(data, overrides)
     optimize = data.get("optimize")
     if isinstance(optimize, dict) and optimize.get("max_pressure") == SUPPLY:
         optimize["max_pressure"] = supply_pressure()
@@ -253,13 +270,18 @@ def check_ranges(params: object, section: str, *, positive: Sequence[str] = (),
     """Refuse a params dataclass whose named fields are out of range, naming ``section.field``.
 
     ``positive``: must be > 0 (NaN fails); ``at_least_one``: counts >= 1; ``non_negative``: >= 0.
+    Every named field must be finite as well (no parameter means anything at infinity).
 
     Raises:
         InputError: for the first field out of range.
     """
+    import math
+
     for names, ok, rule in ((positive, lambda v: v > 0, "> 0"), (at_least_one, lambda v: v >= 1, ">= 1"),
                             (non_negative, lambda v: v >= 0, ">= 0")):
         for name in names:
             value = getattr(params, name)
             if not ok(value):
                 raise InputError(f"{section}.{name}: must be {rule}, got {value}")
+            if not math.isfinite(value):
+                raise InputError(f"{section}.{name}: must be finite, got {value}")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -23,6 +24,39 @@ from .processes import die_with_parent
 
 NODES = ("design_node", "simulation_node", "pose_sequencer_node", "valve_driver_node")
 
+# A ROS 2 namespace: tokens of letters, digits and underscores, not starting with a digit,
+# separated by "/" (rcl's validation rules, without importing rclpy here).
+_NAMESPACE = re.compile(r"/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
+
+
+def parameter_sections(data: Mapping[str, Any], path: Path) -> dict[str, dict[str, Any]]:
+    """Each node's ``ros__parameters`` in a parameter file, keyed by the node's name.
+
+    A section may be keyed ``design_node``, ``/design_node`` or ``/**/design_node``. The shipped
+    file uses the wildcard form, which rcl matches in any namespace: a bare name matches only
+    the node outside a namespace, so a namespaced rig would silently start on the defaults.
+    """
+    sections: dict[str, dict[str, Any]] = {}
+    for key, section in data.items():
+        node = str(key).removeprefix("/**/").removeprefix("/")
+        if node not in NODES or not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
+            raise InputError(f"{path}: {key!r} is not a node section with ros__parameters "
+                             f"(the nodes are {', '.join(NODES)})")
+        if node in sections:
+            raise InputError(f"{path}: {node} has more than one section")
+        sections[node] = section["ros__parameters"]
+    return sections
+
+
+def normalized_namespace(namespace: str) -> str:
+    """``rig_a`` or ``/rig_a`` as ``/rig_a``; "" for none; InputError for a name ROS 2 refuses."""
+    if not namespace:
+        return ""
+    if not _NAMESPACE.fullmatch(namespace):
+        raise InputError(f"--namespace {namespace!r}: not a ROS 2 namespace (letters, digits and underscores "
+                         "separated by '/', no token starting with a digit)")
+    return "/" + namespace.lstrip("/")
+
 
 def ros_value(value: Any) -> str:
     """A parameter value as ``-p name:=value`` wants it."""
@@ -33,41 +67,43 @@ def ros_value(value: Any) -> str:
 
 @dataclasses.dataclass(frozen=True)
 class GraphSpec:
-    """Which nodes to start, the parameter file, and per-node parameter overrides."""
+    """Which nodes to start, the parameter file, per-node parameter overrides and the namespace
+    ("" or an absolute one such as ``/rig_a``) that holds the graph's topics and services."""
 
     params_file: Path
     overrides: Mapping[str, Mapping[str, Any]] = dataclasses.field(default_factory=dict)
     nodes: tuple[str, ...] = NODES
+    namespace: str = ""
 
     @classmethod
     def from_file(cls, params_file: str | os.PathLike[str] | None = None,
                   overrides: Mapping[str, Mapping[str, Any]] | None = None,
-                  nodes: tuple[str, ...] = NODES) -> GraphSpec:
+                  nodes: tuple[str, ...] = NODES, namespace: str = "") -> GraphSpec:
         path = Path(params_file) if params_file else config_path("graph.yaml")
-        data = load_yaml(path)
+        sections = parameter_sections(load_yaml(path), path)
         for node in nodes:
             if node not in NODES:
                 raise InputError(f"graph: unknown node {node!r}; the nodes are {', '.join(NODES)}")
-        for node, section in data.items():
-            if node not in NODES or not isinstance(section, dict) or "ros__parameters" not in section:
-                raise InputError(f"{path}: {node!r} is not a node section with ros__parameters")
         for node, params in (overrides or {}).items():
-            declared = data.get(node, {}).get("ros__parameters", {})
+            declared = sections.get(node, {})
             unknown = sorted(set(params) - set(declared) - {"use_sim_time"})  # every node has it
             if unknown:
                 raise InputError(f"{path}: {node} has no parameter {', '.join(unknown)}")
-        return cls(params_file=path, overrides=dict(overrides or {}), nodes=nodes)
+        return cls(params_file=path, overrides=dict(overrides or {}), nodes=nodes,
+                   namespace=normalized_namespace(namespace))
 
     def parameter(self, node: str, name: str) -> Any:
         """The value ``node`` starts with for parameter ``name``: the override, else the file's."""
         if name in self.overrides.get(node, {}):
             return self.overrides[node][name]
-        return load_yaml(self.params_file).get(node, {}).get("ros__parameters", {}).get(name)
+        return parameter_sections(load_yaml(self.params_file), self.params_file).get(node, {}).get(name)
 
     def command(self, node: str) -> list[str]:
         """The command line that starts ``node``."""
         executable = Path(sys.executable).parent / node
         args = [str(executable), "--ros-args", "--params-file", str(self.params_file)]
+        if self.namespace:
+            args += ["-r", f"__ns:={self.namespace}"]
         for name, value in self.overrides.get(node, {}).items():
             args += ["-p", f"{name}:={ros_value(value)}"]
         return args

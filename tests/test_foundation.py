@@ -195,3 +195,42 @@ def test_install_requires_covers_every_third_party_import() -> None:
         if not distributions & declared:
             missing[module] = sorted(distributions)
     assert not missing, f"imported but not in install_requires: {missing}"
+
+
+def test_package_xml_declares_every_ros_package_and_library_the_code_imports() -> None:
+    """package.xml names every ROS 2 package that pneu_ros/ and the launch file import, and a
+    rosdep key for every library of install_requires (issue 19.6)."""
+    import ast
+    import re
+    import runpy
+    from unittest import mock
+
+    from catkin_pkg.package import parse_package
+
+    package = parse_package(ROOT / "package.xml")
+    declared = {d.name for d in package.build_depends + package.exec_depends}
+    imported = set()
+    for path in [*(ROOT / "pneu_ros").rglob("*.py"), *(ROOT / "launch").glob("*.py")]:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                imported |= {alias.name.split(".")[0] for alias in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                imported.add(node.module.split(".")[0])
+    # A ROS package is one that a ros-* wheel (or the msg_defs build) provides.
+    import importlib.metadata
+
+    providers = importlib.metadata.packages_distributions()
+    ros_packages = {module for module in imported
+                    if any(d.lower().startswith("ros-") for d in providers.get(module, []))
+                    or module in {"pneu_msgs", "launch", "launch_ros"}}
+    assert {"rclpy", "launch_ros", "lifecycle_msgs"} <= ros_packages  # the scan finds them at all
+    assert not ros_packages - declared, f"imported, not in package.xml: {sorted(ros_packages - declared)}"
+    with mock.patch("setuptools.setup") as setup:
+        runpy.run_path(str(ROOT / "setup.py"))
+    aliases = {"pyyaml": "yaml", "pyserial": "serial"}
+    missing = []
+    for name in setup.call_args.kwargs["install_requires"]:
+        key = aliases.get(name.lower(), re.sub(r"[_.]+", "-", name).lower())
+        if not {f"python3-{key}", f"python3-{key}-pip"} & declared:
+            missing.append(name)
+    assert not missing, f"install_requires without a rosdep key in package.xml: {missing}"

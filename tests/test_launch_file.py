@@ -6,7 +6,7 @@ import ast
 from pathlib import Path
 
 from pneu_ros.config import config_path, load_yaml
-from pneu_ros.graph import NODES
+from pneu_ros.graph import NODES, parameter_sections
 
 LAUNCH = Path(__file__).resolve().parents[1] / "launch" / "pneu_graph.launch.py"
 
@@ -29,13 +29,52 @@ def test_launch_file_starts_every_node_with_the_graph_parameters() -> None:
         assert keywords["package"].value == "pneu_ros"
     assert sorted(executables) == sorted(NODES)
     assert getattr(executables["valve_driver_node"].func, "id") == "LifecycleNode"
-    declared = load_yaml(config_path("graph.yaml"))
+    declared = parameter_sections(load_yaml(config_path("graph.yaml")), config_path("graph.yaml"))
     for name, call in executables.items():
         parameters = {k.arg: k.value for k in call.keywords}["parameters"]
+        # The parameter file comes first, so that the launch arguments' values override it.
+        assert getattr(parameters.elts[0], "id", None) == "params_file", name
         overrides = [element for element in parameters.elts if isinstance(element, ast.Dict)]
         for override in overrides:
             for key in override.keys:
-                assert key.value in declared[name]["ros__parameters"], (name, key.value)
+                assert key.value in declared[name], (name, key.value)
+
+
+def _assigned(tree: ast.AST) -> dict[str, ast.expr]:
+    return {target.id: node.value for node in ast.walk(tree) if isinstance(node, ast.Assign)
+            for target in node.targets if isinstance(target, ast.Name)}
+
+
+def test_launch_file_takes_a_namespace_a_parameter_file_sim_time_and_a_log_level() -> None:
+    tree = ast.parse(LAUNCH.read_text())
+    arguments = {}
+    for call in _calls(tree, "DeclareLaunchArgument"):
+        keywords = {k.arg: k.value for k in call.keywords}
+        arguments[call.args[0].value] = keywords
+    assert {"bundle", "port", "sequence", "namespace", "params_file", "use_sim_time", "log_level"} <= set(arguments)
+    assert arguments["namespace"]["default_value"].value == ""
+    assert arguments["use_sim_time"]["default_value"].value == "false"
+    assert arguments["log_level"]["default_value"].value == "info"
+    # The default parameter file is the package's config/graph.yaml.
+    assert "graph.yaml" in ast.unparse(arguments["params_file"]["default_value"])
+    assigned = _assigned(tree)
+    for name in ("namespace", "params_file"):
+        assert ast.unparse(assigned[name]) == f"LaunchConfiguration('{name}')"
+    # use_sim_time reaches the nodes as a bool, not as the string "false".
+    assert "value_type=bool" in ast.unparse(assigned["use_sim_time"])
+    assert "LaunchConfiguration('log_level')" in ast.unparse(assigned["log_level"])
+    for call in _node_calls(tree):
+        keywords = {k.arg: k.value for k in call.keywords}
+        assert getattr(keywords["namespace"], "id", None) == "namespace"
+        assert getattr(keywords["ros_arguments"], "id", None) == "log_level"
+        assert "use_sim_time" in [getattr(e, "id", None) for e in keywords["parameters"].elts]
+
+
+def test_graph_parameter_file_applies_in_any_namespace() -> None:
+    # rcl matches a section keyed by the bare node name only outside a namespace: a rig
+    # launched with namespace:=rig_a would start on the nodes' defaults without the wildcard.
+    data = load_yaml(config_path("graph.yaml"))
+    assert sorted(data) == sorted(f"/**/{node}" for node in NODES)
 
 
 # The transition events a lifecycle node publishes, as (start_state, goal_state) labels, for

@@ -1,7 +1,7 @@
 /* pneu_sim: run the valve-array firmware in simavr, with its UART on a pty and a pin log.
  *
  *   pneu_sim FIRMWARE.elf [--link PATH] [--pin-log FILE] [--speed X] [--duration S] [--baud B]
- *            [--clock-file FILE] [--rx-log FILE] [--sensor-mv MV]
+ *            [--clock-file FILE] [--rx-log FILE] [--sensor-mv MV] [--boot-on-first-byte]
  *
  * Prints the pty path (the --link symlink when given, else the pty's own name) as the first
  * line of stdout, then runs until SIGINT/SIGTERM or --duration seconds of simulated time.
@@ -14,11 +14,15 @@
  * --speed 1 (the default) keeps simulated time from running ahead of the wall clock, so a
  * host sees the firmware at its real speed (heartbeat timeouts included); --speed 0 runs
  * as fast as the host CPU allows. It can only run slower than real time, never faster.
+ * --boot-on-first-byte holds the board in reset until the host writes its first byte, as a real
+ * Uno that the port's DTR line resets: that first frame then arrives straight after boot,
+ * while setup() runs and the UART is not listening yet (tests/firmware/test_link_loss.py).
  */
 #define _GNU_SOURCE
 #include <errno.h>
 #include <stdarg.h>
 #include <fcntl.h>
+#include <poll.h>
 #include <signal.h>
 #include <sys/prctl.h>
 #include <stdio.h>
@@ -168,12 +172,13 @@ static void log_to_stderr(avr_t *a, const int level, const char *format, va_list
 }
 
 static void usage(void) {
-    fprintf(stderr, "usage: pneu_sim FIRMWARE.elf [--link PATH] [--pin-log FILE] [--speed X] [--duration S] [--baud B] [--clock-file F] [--rx-log F] [--sensor-mv MV]\n");
+    fprintf(stderr, "usage: pneu_sim FIRMWARE.elf [--link PATH] [--pin-log FILE] [--speed X] [--duration S] [--baud B] [--clock-file F] [--rx-log F] [--sensor-mv MV] [--boot-on-first-byte]\n");
 }
 
 int main(int argc, char **argv) {
     const char *elf = NULL, *link = NULL, *log_path = NULL, *clock_path = NULL;
     double speed = 1.0, duration = 0.0, baud = (double)PNEU_BAUD, sensor_mv = 500.0;
+    int boot_on_first_byte = 0;
     for (int i = 1; i < argc; ++i) {
         if (!strcmp(argv[i], "--link") && i + 1 < argc) link = argv[++i];
         else if (!strcmp(argv[i], "--pin-log") && i + 1 < argc) log_path = argv[++i];
@@ -182,6 +187,7 @@ int main(int argc, char **argv) {
         else if (!strcmp(argv[i], "--baud") && i + 1 < argc) baud = atof(argv[++i]);
         else if (!strcmp(argv[i], "--clock-file") && i + 1 < argc) clock_path = argv[++i];
         else if (!strcmp(argv[i], "--sensor-mv") && i + 1 < argc) sensor_mv = atof(argv[++i]);
+        else if (!strcmp(argv[i], "--boot-on-first-byte")) boot_on_first_byte = 1;
         else if (!strcmp(argv[i], "--rx-log") && i + 1 < argc) {
             rx_log = fopen(argv[++i], "w");
             if (!rx_log) { perror("pneu_sim: rx log"); return 2; }
@@ -266,6 +272,12 @@ int main(int argc, char **argv) {
         if (clock_fd < 0) { perror("pneu_sim: clock file"); return 2; }
     }
     double last_clock_write = 0;
+    if (boot_on_first_byte) {
+        struct pollfd p = {master_fd, POLLIN, 0};
+        while (!stop_requested && poll(&p, 1, 100) <= 0) {}
+        pump_io(uart_in);  /* the first frame enters the UART from the first simulated cycles on */
+    }
+    /* After the wait: the paced clock must not run flat out to catch up with it. */
     const double t0 = wall_s();
     int rc = 0;
     while (!stop_requested) {

@@ -46,11 +46,13 @@ class CalibrationFit:
 
 def read_inflation_csv(path: str | os.PathLike[str]) -> InflationCurve:
     """Read one ``time_s,pressure_pa`` CSV; InputError naming the file and line on bad content."""
+    from ..config import read_text_bounded
+
     p = Path(path)
     try:
-        rows = list(csv.reader(p.read_text().splitlines()))
-    except OSError as exc:
-        raise InputError(f"{p}: cannot read ({exc.strerror})") from None
+        rows = list(csv.reader(read_text_bounded(p).splitlines()))
+    except csv.Error as exc:
+        raise InputError(f"{p}: not a CSV file ({exc})") from None
     if not rows or [c.strip() for c in rows[0]] != ["time_s", "pressure_pa"]:
         raise InputError(f"{p}: first line must be the header 'time_s,pressure_pa'")
     times, pressures = [], []

@@ -15,6 +15,15 @@ malformed answer a HardwareError. After the transport reopens the port (which re
 real board) the client says HELLO and re-sends its limits before the next request; a PULSE
 that the reset interrupted is not sent again (a HardwareError), since its durations assumed
 the valves' state before the reset.
+
+A device just reset is deaf for a moment: the UART receiver is off until ``setup()`` has
+vented the chambers and called ``Serial.begin`` (1.1 ms after reset in simavr; before that, a
+real Uno's bootloader owns the UART for up to ~1.6 s, which ``open_settle_s`` waits out). The
+hardware drops what arrives meanwhile, the whole frame or its head, so no firmware can answer a
+HELLO sent straight after boot. The handshake therefore repeats HELLO until it is answered, for
+up to ``boot_wait_s`` of wall time: a cut frame is NACKed BAD_FRAME and re-sent at once, a lost
+one after one transport timeout. That wait does not depend on the transport's ``retries``,
+which are sized for a noisy link, not for a boot.
 """
 
 from __future__ import annotations
@@ -47,6 +56,10 @@ from .transport import LinkReset, Transport
 # clock says (a simulated board on a loaded machine runs slower than the wall, not this much).
 WALL_PATIENCE = 10.0
 
+#: s of wall time the handshake keeps saying HELLO to a device that does not answer yet: longer
+#: than a real Uno's bootloader (~1.6 s) for a port opened without ``open_settle_s``.
+BOOT_WAIT_S = 3.0
+
 
 class CommandRefused(RefusedError):
     """The device answered NACK; ``reason`` is a :data:`Reason` code, ``detail`` its detail byte."""
@@ -65,9 +78,11 @@ class ValveArrayClient:
     """Typed requests to one valve array. Thread-safe (one request at a time)."""
 
     def __init__(self, transport: Transport, limits: Limits | None = None,
-                 on_handshake: Callable[[DeviceInfo], None] | None = None) -> None:
+                 on_handshake: Callable[[DeviceInfo], None] | None = None, boot_wait_s: float = BOOT_WAIT_S) -> None:
         self.transport = transport
         self.limits = limits
+        #: s the handshake's HELLO is repeated while the device does not answer (it may be booting).
+        self.boot_wait_s = boot_wait_s
         self.info: DeviceInfo | None = None
         #: Called after every HELLO exchange but the first (the link was reset; a real board also
         #: rebooted and vented, a simulator or a USB bridge may not have).
@@ -94,13 +109,33 @@ class ValveArrayClient:
 
     def _handshake(self) -> DeviceInfo:
         self._generation = self.transport.generation
-        self.info = self.hello()
+        self.info = self._parse_hello(self._checked(self._hello_until_answered(), MessageType.HELLO))
         if self.limits is not None and self.info.limits != self.limits:
             self.info = DeviceInfo(**{**self.info.__dict__, "limits": self.set_limits(self.limits)})
         self._handshakes += 1
         if self._handshakes > 1 and self.on_handshake is not None:
             self.on_handshake(self.info)
         return self.info
+
+    def _hello_until_answered(self) -> Frame:
+        """The answer to HELLO, repeated for up to ``boot_wait_s`` s while none comes (the device
+        may still be booting: module docstring). HELLO is always executed and never deduplicated
+        by the firmware, so a repeat is harmless; a late answer to an earlier one is unsolicited."""
+        deadline = time.monotonic() + self.boot_wait_s
+        while True:
+            try:
+                return self.transport.request(MessageType.HELLO)
+            except LinkReset:
+                # The port was reopened (the board reset once more): HELLO is still the right request.
+                self._generation = self.transport.generation
+                error: HardwareError | None = None
+            except HardwareError as exc:
+                if not self.transport.is_open:
+                    raise
+                error = exc
+            if time.monotonic() >= deadline:
+                raise error if error is not None else HardwareError(
+                    f"HELLO: link reset again and again for {self.boot_wait_s:.3g} s")
 
     def ensure_session(self) -> None:
         """Re-handshake now if the transport reopened the port since the last HELLO."""
@@ -125,6 +160,11 @@ class ValveArrayClient:
                     # which the handshake's hook has had to forget: the caller computes anew.
                     raise HardwareError(f"{what or 'PULSE'}: not re-sent after a link reset") from None
                 answer = self.transport.request(msg_type, body)
+        return self._checked(answer, msg_type, what)
+
+    @staticmethod
+    def _checked(answer: Frame, msg_type: int, what: str = "") -> Frame:
+        """``answer`` if it acknowledges ``msg_type``; CommandRefused for a NACK, else HardwareError."""
         name = what or MessageType(msg_type).name
         if answer.type == MessageType.NACK:
             raise CommandRefused(name, answer.body[0] if answer.body else 0, answer.body[1] if len(answer.body) > 1 else 0)
@@ -132,14 +172,18 @@ class ValveArrayClient:
             raise HardwareError(f"{name}: answer acknowledges type {answer.body[:1].hex() or 'none'}, not {msg_type}")
         return answer
 
+    @staticmethod
+    def _parse_hello(answer: Frame) -> DeviceInfo:
+        try:
+            return parse_hello(answer.body[1:])
+        except (FrameError, ValueError) as exc:
+            raise HardwareError(f"HELLO: malformed answer ({exc})") from None
+
     # -------------------------------------------------------------- requests
 
     def hello(self) -> DeviceInfo:
-        body = self._request(MessageType.HELLO).body[1:]
-        try:
-            return parse_hello(body)
-        except (FrameError, ValueError) as exc:
-            raise HardwareError(f"HELLO: malformed answer ({exc})") from None
+        """One HELLO (no boot wait: :meth:`connect` has it)."""
+        return self._parse_hello(self._request(MessageType.HELLO))
 
     def status(self) -> DeviceStatus:
         try:

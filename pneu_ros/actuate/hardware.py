@@ -27,7 +27,12 @@ from .protocol import Limits, read_pin_map
 class SerialParams:
     """Serial link: baud rate, per-attempt timeout (s), retransmissions, reopen backoff (s),
     settle time after opening a real board (s; its bootloader runs after the DTR reset) and
-    the host's heartbeat period (s; keep it under a third of limits.heartbeat_ms)."""
+    the host's heartbeat period (s; at most a third of limits.heartbeat_ms, checked on load).
+
+    0.08 s against the 250 ms watchdog: three beats per timeout, so a beat that the host's
+    scheduler holds back by up to 170 ms still arrives in time (benchmarks/bench_link_soak.py
+    measures the gaps under CPU load).
+    """
 
     baudrate: int = 115200
     timeout_s: float = 0.25
@@ -36,7 +41,7 @@ class SerialParams:
     backoff_s: float = 0.1
     backoff_max_s: float = 2.0
     open_settle_s: float = 2.0
-    heartbeat_interval_s: float = 0.25
+    heartbeat_interval_s: float = 0.08
 
 
 @dataclasses.dataclass(frozen=True)
@@ -124,8 +129,13 @@ def load_hardware_config(path: str | os.PathLike[str] | None = None) -> Hardware
     firmware_pins = read_pin_map()
     if pins != firmware_pins:
         raise InputError(f"{p}: pins {pins} differ from firmware/pinmap.h {firmware_pins}")
+    serial = build_params(SerialParams, data.get("serial"), "serial")
+    # The same rule as valve_driver_node's heartbeat_period: one late beat must not vent.
+    if not 0 < serial.heartbeat_interval_s * 1000.0 <= limits.heartbeat_ms / 3.0:
+        raise InputError(f"{p}: serial.heartbeat_interval_s {serial.heartbeat_interval_s} s must be > 0 and at most "
+                         f"a third of limits.heartbeat_ms {limits.heartbeat_ms}: one late beat would vent every chamber")
     return HardwareConfig(
-        serial=build_params(SerialParams, data.get("serial"), "serial"),
+        serial=serial,
         limits=limits,
         pins=pins,
         sensor=build_params(SensorParams, data.get("sensor"), "sensor"),

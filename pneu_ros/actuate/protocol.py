@@ -20,9 +20,11 @@ import struct
 from collections.abc import Sequence
 from pathlib import Path
 
+from ..config import shipped_dir
 from ..errors import InputError
 
-FIRMWARE_DIR = Path(__file__).resolve().parents[2] / "firmware"
+# The firmware's sources: the checkout's firmware/, or share/pneu_ros/firmware of an install.
+FIRMWARE_DIR = shipped_dir("firmware", "PNEU_FIRMWARE_DIR")
 CODES_CSV = FIRMWARE_DIR / "protocol_codes.csv"
 LIMITS_H = FIRMWARE_DIR / "limits.h"
 PINMAP_H = FIRMWARE_DIR / "pinmap.h"

@@ -224,6 +224,18 @@ class SequencePlayer:
         """When the next step is due (on the caller's clock, s), or None unless playing."""
         return self._next_time if self.state == "playing" and self.sequence is not None else None
 
+    def time_left(self, now: float) -> float:
+        """Seconds (on the caller's clock) until the sequence ends, for a looping one until its
+        current pass ends: the rest of the hold being run plus the holds of the steps not yet due.
+        The whole sequence before a start, 0 once finished; a pause holds it still."""
+        if self.sequence is None or self.state == "finished":
+            return 0.0
+        steps = self.sequence.steps
+        if self.state == "idle":
+            return sum(step.hold_s for step in steps)
+        reference = self._paused_at if self.state == "paused" else now
+        return max(self._next_time - reference, 0.0) + sum(step.hold_s for step in steps[self._position:])
+
     def poll(self, now: float) -> list[StepEvent]:
         """Every step due at or before ``now`` since the last poll, in order."""
         events: list[StepEvent] = []

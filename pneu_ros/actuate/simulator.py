@@ -11,7 +11,8 @@
 
 Each instance makes its own pty link in a fresh temporary directory, so simulators can run
 in parallel (pytest-xdist, several ROS graphs). ``build_firmware`` runs ``make`` in
-``firmware/`` (incremental; the output is ``firmware/build/``).
+``firmware/`` (incremental; the output is ``firmware/build/`` in a checkout, a cache folder
+for an install: :func:`firmware_build_dir`).
 """
 
 from __future__ import annotations
@@ -30,17 +31,31 @@ from ..errors import HardwareError
 from ..processes import die_with_parent
 from .protocol import FIRMWARE_DIR
 
-BUILD_DIR = FIRMWARE_DIR / "build"
+
+def firmware_build_dir() -> Path:
+    """Where the firmware and its simavr harness are built: ``firmware/build`` in a source
+    checkout; for an install, a cache folder (``$XDG_CACHE_HOME/pneu_ros/firmware``, else
+    ``~/.cache/pneu_ros/firmware``), since an install's share/ is not ours to write to (and may
+    be read-only)."""
+    if (FIRMWARE_DIR.parent / "setup.py").is_file():
+        return FIRMWARE_DIR / "build"
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return cache / "pneu_ros" / "firmware"
+
+
+BUILD_DIR = firmware_build_dir()
 FIRMWARE_ELF = BUILD_DIR / "valve_array.elf"
 HARNESS = BUILD_DIR / "pneu_sim"
 
 
 def build_firmware(quiet: bool = True, target: str = "all") -> Path:
-    """Run ``make -C firmware <target>``; returns the firmware ELF. HardwareError on failure."""
+    """Run ``make -C firmware <target>`` into :data:`BUILD_DIR`; returns the firmware ELF.
+    HardwareError on failure."""
     make = shutil.which("make")
     if make is None:
         raise HardwareError("firmware build: `make` is not installed")
-    proc = subprocess.run([make, "-C", str(FIRMWARE_DIR), target], capture_output=quiet, text=True, check=False)
+    proc = subprocess.run([make, "-C", str(FIRMWARE_DIR), f"BUILD={BUILD_DIR}", target], capture_output=quiet,
+                          text=True, check=False)
     if proc.returncode != 0:
         tail = (proc.stderr or "").strip().splitlines()[-5:] if quiet else []
         raise HardwareError(f"firmware build: make {target} failed ({' | '.join(tail) or f'exit {proc.returncode}'})")

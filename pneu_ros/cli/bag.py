@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import signal
+import threading
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -32,35 +34,97 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     info.set_defaults(func=run_info)
 
 
-def run_record(args: argparse.Namespace) -> int:
-    from ..bags import BagWriter
-    from ..errors import InputError
-    from ..nodes.bag_nodes import record_topics
+class StopSignals:
+    """While entered, SIGINT and SIGTERM only record that a stop was asked for (``stop()`` turns
+    true); on exit the previous handlers are back.
 
-    if args.duration is not None and args.duration <= 0:
-        raise InputError(f"--duration: must be > 0, got {args.duration}")
+    The recorder then stops where it checks, never in the middle of a step: Python's SIGINT
+    handler raises KeyboardInterrupt wherever the main thread is (an import, ``rclpy.init``,
+    the node's construction, the writer's close), which left a recorder half-started or half-
+    stopped. A repeated signal changes nothing: the bag is finished first. Outside the main
+    thread (where Python cannot install handlers) nothing is installed.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.received: int | None = None
+        self._previous: dict[int, object] = {}
+
+    def __call__(self) -> bool:
+        return self.received is not None
+
+    def __enter__(self) -> StopSignals:
+        if threading.current_thread() is threading.main_thread():
+            for number in self.SIGNALS:
+                self._previous[number] = signal.signal(number, self._on_signal)
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        for number, previous in self._previous.items():
+            # None: the previous handler was not installed from Python; the default is the nearest.
+            signal.signal(number, previous if previous is not None else signal.SIG_DFL)  # type: ignore[arg-type]
+        self._previous.clear()
+
+    def _on_signal(self, number: int, _frame: object) -> None:
+        if self.received is None:
+            self.received = number
+
+
+def run_record(args: argparse.Namespace) -> int:
+    from ..atomic import check_creatable
+    from ..errors import InputError
+
+    if args.duration is not None and not 0 < args.duration < float("inf"):
+        raise InputError(f"--duration: must be a finite number > 0 s, got {args.duration}")
     if args.count is not None and args.count <= 0:
         raise InputError(f"--count: must be > 0, got {args.count}")
-    writer = BagWriter(args.output, args.storage)
-    try:
-        record_topics(args.topics, writer, duration=args.duration, count=args.count)
-    finally:
-        writer.close()
+    check_creatable(args.output)
+    check_topic_names(args.topics)
+    # Before the heavy imports (rosbags, rclpy: seconds on a loaded machine): a SIGINT or SIGTERM
+    # from here on gives a complete bag, empty if it came before the recording started.
+    with StopSignals() as stop:
+        from ..bags import BagWriter
+
+        writer = BagWriter(args.output, args.storage)
+        try:
+            if not stop():  # else rclpy is not even imported
+                from ..nodes.bag_nodes import record_topics
+
+                record_topics(args.topics, writer, duration=args.duration, count=args.count, stop=stop)
+        finally:
+            writer.close()
     print(f"{args.output}: {writer.count} message(s)")
     return 0
 
 
+def check_topic_names(names: list[str]) -> None:
+    """InputError in one line for the first name that is no valid ROS topic name (before any output)."""
+    from rclpy.exceptions import InvalidTopicNameException
+    from rclpy.validate_topic_name import validate_topic_name
+
+    from ..errors import InputError
+
+    for name in names:
+        try:
+            validate_topic_name(name)
+        except InvalidTopicNameException as exc:
+            reason = str(exc).splitlines()[0].removeprefix("Invalid topic name: ").rstrip(":")
+            raise InputError(f"topic {name!r}: {reason}") from None
+
+
 def run_play(args: argparse.Namespace) -> int:
     from ..bags import read_bag
+    from ..errors import InputError
     from ..nodes.bag_nodes import play_messages
 
-    if args.rate <= 0:
-        from ..errors import InputError
-
-        raise InputError(f"--rate: must be > 0, got {args.rate}")
-    messages = list(read_bag(args.bag))
+    if not 0 < args.rate < float("inf"):
+        raise InputError(f"--rate: must be a finite number > 0, got {args.rate}")
     if args.clock is not None and not 0 < args.clock <= 1000:
         raise InputError(f"--clock: must be a rate in (0, 1000] Hz, got {args.clock}")
+    if not 0 <= args.wait_subscribers < float("inf"):
+        raise InputError(f"--wait-subscribers: must be a finite number >= 0 s, got {args.wait_subscribers}")
+    messages = list(read_bag(args.bag))
     count, all_subscribed = play_messages(messages, rate=args.rate, clock_rate=args.clock,
                                           wait_subscribers=args.wait_subscribers)
     if not all_subscribed:

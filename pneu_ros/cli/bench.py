@@ -75,8 +75,9 @@ def run(args: argparse.Namespace) -> int:
     import tempfile
     from pathlib import Path
 
+    from ..atomic import check_creatable
     from ..config import load_design_config
-    from ..design.pipeline import run_design_pipeline
+    from ..design.pipeline import design_params, run_design_pipeline
     from ..design.scenes import make_scene
     from ..errors import InputError
 
@@ -84,7 +85,12 @@ def run(args: argparse.Namespace) -> int:
     unknown = [r for r in rows if r not in PAPER_TABLE1]
     if unknown:
         raise InputError(f"bench: unknown row(s) {', '.join(unknown)}; choose from {', '.join(PAPER_TABLE1)}")
-    load_design_config(args.config, args.overrides)  # refuse a bad file or override before any row runs
+    # Refuse a bad file, override or value (in every row's configuration) before any row runs.
+    for row in rows:
+        design_params(load_design_config(args.config, [*mesh_size(PAPER_TABLE1[row]["scene"], args.size)[2],
+                                                       *args.overrides]))
+    if args.output:
+        check_creatable(args.output)
     with tempfile.TemporaryDirectory(prefix="pneu-bench-") as scratch:
         base = Path(args.output) if args.output else Path(scratch)
         if not args.json:

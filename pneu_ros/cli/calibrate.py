@@ -22,22 +22,35 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 
 def run(args: argparse.Namespace) -> int:
     import dataclasses
+    import io
 
     import numpy as np
 
     from ..actuate.calibration import fit_calibration, read_inflation_csv
     from ..actuate.hardware import load_calibration, load_hardware_config, write_calibration
     from ..actuate.model import VolumeCurve
+    from ..atomic import check_creatable
+    from ..config import read_text_bounded
     from ..errors import InputError
 
+    check_creatable(args.output)
     cfg = load_hardware_config(args.config)
     curves = [read_inflation_csv(path) for path in args.csv]
     if args.volume_curve:
+        text = read_text_bounded(args.volume_curve)
+        if not any(line.strip() for line in text.splitlines()[1:]):
+            raise InputError(f"{args.volume_curve}: no rows of pressure_pa,volume_m3 after the header")
         try:
-            data = np.loadtxt(args.volume_curve, delimiter=",", skiprows=1, ndmin=2)
-        except (OSError, ValueError) as exc:
+            data = np.loadtxt(io.StringIO(text), delimiter=",", skiprows=1, ndmin=2)
+        except ValueError as exc:
             raise InputError(f"{args.volume_curve}: cannot read pressure_pa,volume_m3 ({exc})") from None
-        volume = VolumeCurve(data[:, 0], data[:, 1])
+        if data.shape[1] != 2:
+            raise InputError(f"{args.volume_curve}: expected rows of two numbers pressure_pa,volume_m3, got "
+                             f"{data.shape[1]} column(s)")
+        try:
+            volume = VolumeCurve(data[:, 0], data[:, 1])
+        except InputError as exc:
+            raise InputError(f"{args.volume_curve}: {exc}") from None
     else:
         volume = cfg.chamber.curve()
     initial = dataclasses.replace(load_calibration(), process=args.process)

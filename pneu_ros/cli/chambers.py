@@ -30,16 +30,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 def _read_indices(path: str, n: int):  # type: ignore[no-untyped-def]
     import numpy as np
 
+    from ..config import read_text_bounded
     from ..errors import InputError
 
-    try:
-        text = open(path).read()
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    text = read_text_bounded(path)
     try:
         indices = np.array([int(token) for token in text.replace(",", " ").split()], dtype=np.int64)
     except ValueError:
         raise InputError(f"{path}: expected whitespace-separated integer vertex indices") from None
+    if not len(indices):
+        raise InputError(f"{path}: holds no vertex index")
     if len(indices) and (indices.min() < 0 or indices.max() >= n):
         raise InputError(f"{path}: vertex indices must lie in [0, {n}), got [{indices.min()}, {indices.max()}]")
     mask = np.zeros(n, dtype=bool)
@@ -50,7 +50,7 @@ def _read_indices(path: str, n: int):  # type: ignore[no-untyped-def]
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from ..atomic import atomic_directory
+    from ..atomic import atomic_directory, check_creatable
     from ..config import build_params, load_design_config
     from ..design.chambers import ChamberParams, build_chamber_layout
     from ..design.pipeline import read_design_inputs
@@ -58,6 +58,7 @@ def run(args: argparse.Namespace) -> int:
 
     config = load_design_config(args.config, args.set)
     params = build_params(ChamberParams, config.get("chambers"), "chambers")
+    check_creatable(args.output)
     cleaned: list[str] = []
     rest, faces, targets, names = read_design_inputs(args.rest, args.targets, units=args.units, log=cleaned.append)
     for line in cleaned if not args.quiet else ():

@@ -59,19 +59,24 @@ class _Clock:
 def run(args: argparse.Namespace) -> int:
     import sys
 
+    from ..atomic import check_creatable
     from ..config import load_design_config
-    from ..design.pipeline import read_design_inputs, run_design_pipeline
+    from ..design.pipeline import design_params, read_design_inputs, run_design_pipeline
     from ..design.scenes import SCENE_NAMES, make_scene
     from ..errors import InputError
     from ..fabricate import fabricate_bundle
+    from ..fabricate.bundle import fabricate_params
 
     if args.scene not in SCENE_NAMES:
         raise InputError(f"--scene: {args.scene!r} is not one of {', '.join(SCENE_NAMES)}")
-    if not args.hold > 0:
-        raise InputError(f"--hold: must be > 0 s, got {args.hold}")
+    if not 0 < args.hold < float("inf"):
+        raise InputError(f"--hold: must be a finite number > 0 s, got {args.hold}")
     if args.ros_domain is not None and not MIN_DOMAIN <= args.ros_domain <= MAX_DOMAIN:
         raise InputError(f"--ros-domain: must be in {MIN_DOMAIN}..{MAX_DOMAIN}, got {args.ros_domain}")
     config = load_design_config(overrides=args.overrides)
+    design_params(config)  # every stage's ranges, and fabrication's, before anything is written
+    fabricate_params(config)
+    check_creatable(args.output)
     out = Path(args.output).resolve()
     out.mkdir(parents=True, exist_ok=True)
     say = _Clock()
@@ -150,6 +155,7 @@ def drive_graph(bundle: Path, sequence: Path, n_steps: int, hold: float, out: Pa
     from ..actuate.simulator import FirmwareSimulator, read_pin_log
     from ..errors import PneuError
     from ..graph import GraphProcesses, GraphSpec
+    from ..nodes import topics
     from ..nodes.graph_client import GraphClient
     from .graph import check_bundle_within_supply, rig_supply_pressure
 
@@ -182,7 +188,7 @@ def drive_graph(bundle: Path, sequence: Path, n_steps: int, hold: float, out: Pa
                 with GraphProcesses(spec, logs, env=env) as graph:
                     say("graph started; waiting for the valve driver's V(p) curves from the simulation node")
                     client.wait_for_driver_ready(timeout=300.0, check=graph.check)
-                    client.call_trigger("/pose_sequencer_node/start")
+                    client.call_trigger(topics.SEQUENCER_START_SERVICE)
                     say(f"playing {n_steps} poses, {hold} s each")
                     client.wait_until(lambda: len(client.commands) >= n_steps, n_steps * hold + 60.0,
                                       "the sequence's valve commands", check=graph.check)

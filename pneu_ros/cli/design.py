@@ -35,31 +35,33 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 
 
 def run(args: argparse.Namespace) -> int:
+    import math
     import sys
     import time
     from pathlib import Path
 
     from ..config import load_design_config
-    from ..design.pipeline import check_output_directory, read_design_inputs, run_design_pipeline
+    from ..design.pipeline import check_output_directory, design_params, read_design_inputs, run_design_pipeline
     from ..errors import InputError
     from ..optimize.bundle import design_headlines
     from ..optimize.palette import load_palette
     from ..units import length_scale
 
     config = load_design_config(args.config, args.overrides)
+    design_params(config)  # every section's ranges, before any work
     palette = load_palette(args.materials)
 
     def say(line: str) -> None:
         if not args.quiet:
             print(f"pneu design: {line}", file=sys.stderr)
 
-    check_output_directory(args.output)  # before the inputs are read and cleaned: that is work already
-    rest_v, rest_f, targets, names = read_design_inputs(args.rest, args.targets, units=args.units, log=say)
     max_volume = None
     if args.max_volume is not None:
-        if not args.max_volume > 0:
-            raise InputError(f"--max-volume: must be > 0, got {args.max_volume}")
+        if not 0 < args.max_volume < math.inf:
+            raise InputError(f"--max-volume: must be a finite number > 0, got {args.max_volume}")
         max_volume = args.max_volume * length_scale(args.units) ** 3
+    check_output_directory(args.output)  # before the inputs are read and cleaned: that is work already
+    rest_v, rest_f, targets, names = read_design_inputs(args.rest, args.targets, units=args.units, log=say)
 
     progress = None
     if not args.quiet and not sys.stderr.isatty():

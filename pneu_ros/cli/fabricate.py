@@ -32,6 +32,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 
 def parse_ports(items: list[str], chamber_names: tuple[str, ...]) -> dict[int, tuple[float, float, float]]:
     """``CHAMBER=X,Y,Z`` (mm) items -> ``{chamber index: (x, y, z) m}``."""
+    import math
+
     from ..errors import InputError
 
     ports: dict[int, tuple[float, float, float]] = {}
@@ -55,6 +57,8 @@ def parse_ports(items: list[str], chamber_names: tuple[str, ...]) -> dict[int, t
             raise InputError(f"--port {item!r}: coordinates must be three numbers in mm") from None
         if len(xyz) != 3:
             raise InputError(f"--port {item!r}: expected three coordinates X,Y,Z in mm, got {len(xyz)}")
+        if not all(math.isfinite(v) for v in xyz):
+            raise InputError(f"--port {item!r}: coordinates must be finite numbers in mm")
         ports[index] = xyz  # type: ignore[assignment]
     return ports
 
@@ -65,6 +69,7 @@ def run(args: argparse.Namespace) -> int:
     import sys
     from pathlib import Path
 
+    from ..atomic import check_creatable
     from ..config import load_design_config
     from ..errors import InputError
     from ..fabricate.bundle import fabricate_bundle, fabricate_params
@@ -72,6 +77,8 @@ def run(args: argparse.Namespace) -> int:
 
     # Every input is checked before any work: configuration, palette, ports, then the bundle.
     params = fabricate_params(load_design_config(args.config, args.overrides))
+    if args.output:
+        check_creatable(args.output)
     if args.no_simulate:
         params = dataclasses.replace(params, simulate=False)
     palette = load_palette(args.materials)

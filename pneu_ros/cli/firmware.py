@@ -26,14 +26,21 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from ..actuate.simulator import FIRMWARE_ELF, HARNESS, build_firmware
+    from ..atomic import check_creatable
     from ..errors import InputError
 
     if args.action == "build":
         elf = build_firmware(quiet=False)
         print(elf)
         return 0
-    if args.speed < 0:
-        raise InputError(f"--speed: {args.speed} must be >= 0")
+    if not 0 <= args.speed < float("inf"):
+        raise InputError(f"--speed: {args.speed} must be >= 0 and finite (0: as fast as possible)")
+    if not 0 <= args.duration < float("inf"):
+        raise InputError(f"--duration: {args.duration} must be >= 0 s and finite (0: never stop)")
+    if args.pin_log:
+        check_creatable(args.pin_log, "--pin-log")
+    if args.link:
+        check_creatable(args.link, "--link")
     build_firmware()
     cmd = [str(HARNESS), str(FIRMWARE_ELF), "--speed", repr(args.speed), "--duration", repr(args.duration)]
     if args.pin_log:

@@ -26,14 +26,30 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 
 
 def run(args: argparse.Namespace) -> int:
+    import zipfile
+    import zlib
+    from pathlib import Path
+
+    from ..atomic import check_creatable
     from ..config import build_params, load_design_config
     from ..design.chambers import ChamberLayout
     from ..design.design_mesh import run_frame_stage
     from ..design.frame import FrameParams
+    from ..errors import InputError
 
     config = load_design_config(args.config, args.set)
     params = build_params(FrameParams, config.get("frame"), "frame")
-    layout = ChamberLayout.load(args.chambers_dir)
+    check_creatable(args.output)
+    arrays = Path(args.chambers_dir) / "layout.npz"
+    if arrays.is_file() and not zipfile.is_zipfile(arrays):  # else numpy takes it for a pickle
+        raise InputError(f"{arrays}: not a NumPy .npz archive (a chamber layout is written by `pneu chambers`)")
+    try:
+        layout = ChamberLayout.load(args.chambers_dir)
+    except InputError:
+        raise
+    except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile, zlib.error) as exc:
+        raise InputError(f"{args.chambers_dir}: not a readable chamber layout (written by `pneu chambers`; "
+                         f"{type(exc).__name__}: {exc})") from None
     frame, design = run_frame_stage(layout, params, args.output, picture=not args.no_picture)
     table = design.metrics["table1"]
     quality = design.metrics["quality"]

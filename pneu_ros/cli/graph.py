@@ -19,6 +19,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--pin-log", default=None, metavar="CSV", help="with --sim: write the valve pin changes here")
     p.add_argument("--sequence", default=None, metavar="YAML", help="pose sequence for pose_sequencer_node, started once the valve driver has its design and V(p) curves")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
+    p.add_argument("--namespace", default="", metavar="NS",
+                   help="ROS 2 namespace of the graph's nodes, topics and services (e.g. rig_a: /rig_a/pneu/...), "
+                        "so that two rigs can run side by side")
     p.add_argument("--log-dir", default="graph_logs", metavar="DIR", help="one log file per node (default graph_logs)")
     p.set_defaults(func=run)
 
@@ -31,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
 
     from ..actuate.sequence import check_sequence_against_bundle, load_sequence
     from ..errors import InputError
-    from ..graph import GraphProcesses, GraphSpec
+    from ..graph import GraphProcesses, GraphSpec, normalized_namespace
 
     overrides: dict[str, dict[str, object]] = {"valve_driver_node": {"autostart": True}}
     if args.bundle:
@@ -52,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
         overrides["pose_sequencer_node"] = {"sequence_file": str(sequence)}
     if args.duration is not None and args.duration <= 0:
         raise InputError(f"--duration: must be > 0, got {args.duration}")
+    normalized_namespace(args.namespace)  # refused before the simulator or any node starts
 
     def terminate(_signum: int, _frame: object) -> None:
         raise KeyboardInterrupt
@@ -76,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"firmware in simavr on {simulator.pty_path}; /clock follows its simulated time")
         elif args.port:
             overrides["valve_driver_node"]["port"] = args.port
-        spec = GraphSpec.from_file(args.params, overrides)
+        spec = GraphSpec.from_file(args.params, overrides, namespace=args.namespace)
         if args.bundle:
             # Refused here, not as targets the driver refuses one by one once the graph runs.
             supply = rig_supply_pressure(spec)
@@ -86,8 +90,9 @@ def run(args: argparse.Namespace) -> int:
         graph = stack.enter_context(GraphProcesses(spec, args.log_dir))
         print(f"graph started: {', '.join(spec.nodes)}; logs in {Path(args.log_dir).resolve()}; Ctrl-C stops")
         if not args.sequence:
-            print("no --sequence: drive it by publishing a sequence to /pose_sequencer_node/script and calling "
-                  "/pose_sequencer_node/start (README, \"Scripting a sequence\"), or restart with --sequence FILE")
+            print(f"no --sequence: drive it by publishing a sequence to {spec.namespace}/pose_sequencer_node/script "
+                  f"and calling {spec.namespace}/pose_sequencer_node/start (README, \"Scripting a sequence\"), "
+                  "or restart with --sequence FILE")
         started = time.monotonic()
 
         def running() -> bool:
@@ -96,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
 
         try:
             if args.sequence:
-                start_sequence_when_ready(running)
+                start_sequence_when_ready(running, spec.namespace)
             while running():
                 time.sleep(0.2)
         except KeyboardInterrupt:
@@ -106,16 +111,17 @@ def run(args: argparse.Namespace) -> int:
     return 0 if all(code == 0 for code in codes.values()) else 1
 
 
-def start_sequence_when_ready(running: Callable[[], bool]) -> None:
+def start_sequence_when_ready(running: Callable[[], bool], namespace: str = "") -> None:
     """Start the pose sequencer once the valve driver has a design and its V(p) curves.
 
     Pose targets are volatile, so a sequence started before the driver is ready would be lost;
     the sequencer therefore does not autostart in config/graph.yaml and is started from here.
     """
     from ..errors import PneuError
+    from ..nodes import topics
     from ..nodes.graph_client import GraphClient
 
-    client = GraphClient("pneu_graph_starter")
+    client = GraphClient("pneu_graph_starter", namespace=namespace)
     try:
         print("waiting for the valve driver (design and V(p) curves) before starting the sequence")
         while running():
@@ -123,7 +129,7 @@ def start_sequence_when_ready(running: Callable[[], bool]) -> None:
                 client.wait_for_driver_ready(timeout=1.0)
             except PneuError:
                 continue
-            client.call_trigger("/pose_sequencer_node/start")
+            client.call_trigger(topics.SEQUENCER_START_SERVICE)
             print("sequence started")
             return
     finally:

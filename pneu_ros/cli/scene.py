@@ -24,7 +24,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 def run(args: argparse.Namespace) -> int:
     import json
 
-    from ..atomic import atomic_directory
+    from ..atomic import atomic_directory, check_creatable
     from ..design.scenes import PAPER_CHAMBERS, SCENE_NAMES, make_scene, write_scene_surfaces
     from ..errors import InputError
 
@@ -36,6 +36,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("scene: give a scene NAME or --list")
     if not args.output:
         raise InputError("scene: -o/--output DIR is required")
+    check_creatable(args.output)
     scene = make_scene(args.name, coarse=args.coarse)
     max_volume = float(scene.max_tet_volume or 0.0)
     info = {"name": scene.name, "coarse": bool(args.coarse), "target_names": list(scene.target_names),

@@ -121,6 +121,7 @@ def fix_mask(expression: str, vertices: NDArray[np.float64]) -> NDArray[np.bool_
 def _load(args: argparse.Namespace, scale: float):  # type: ignore[no-untyped-def]
     """(TetMesh, outer faces, chamber faces list) from the input files."""
     from ..mesh import read_surface, read_tet_mesh, tetrahedralize, validate_domain
+    from ..mesh.hygiene import check_design_scale
 
     path = Path(args.mesh)
     suffix = path.suffix.lower()
@@ -135,6 +136,7 @@ def _load(args: argparse.Namespace, scale: float):  # type: ignore[no-untyped-de
         if args.max_volume is not None:
             raise InputError("--max-volume: only applies to a surface input, not a tet mesh")
         mesh = read_tet_mesh(path, args.units)
+        check_design_scale(mesh.vertices, [], str(path), [], args.units)  # a units mistake, before any solve
         components = mesh.boundary_components()
         outer_faces = components[0]
         if args.chamber:
@@ -143,11 +145,10 @@ def _load(args: argparse.Namespace, scale: float):  # type: ignore[no-untyped-de
             chambers = components[1:]
         return mesh, outer_faces, chambers
     outer = read_surface(path, args.units)
+    check_design_scale(outer[0], [], str(path), [], args.units)
     chamber_surfaces = [read_surface(c, args.units) for c in args.chamber]
     validate_domain(outer, chamber_surfaces, str(path), [str(c) for c in args.chamber])
     max_volume = None if args.max_volume is None else args.max_volume * scale**3
-    if max_volume is not None and not max_volume > 0:
-        raise InputError(f"--max-volume: must be > 0, got {args.max_volume}")
     mesh = tetrahedralize(outer[0], outer[1], holes=chamber_surfaces, max_volume=max_volume)
     offsets = np.cumsum([len(outer[0])] + [len(v) for v, _ in chamber_surfaces])
     chambers = [f + offsets[k] for k, (_, f) in enumerate(chamber_surfaces)]
@@ -179,6 +180,7 @@ def _volume(x: NDArray[np.float64], faces: NDArray[np.int64]) -> float:
 
 def run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
+    from ..atomic import check_creatable
     from ..config import load_design_config
     from ..fem import FemParams, elastic_model, solve_equilibrium
     from ..mesh import TetMesh, write_surface, write_tet_mesh
@@ -193,8 +195,12 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--E: must be > 0 Pa, got {args.youngs_modulus}")
     if not -1.0 < nu < 0.5:
         raise InputError(f"--nu: must lie in (-1, 0.5), got {nu}")
-    if args.output is not None and Path(args.output).suffix.lower() not in (".vtu", ".obj"):
-        raise InputError(f"-o {args.output}: expected a .vtu or .obj file")
+    if args.max_volume is not None and not 0 < args.max_volume < np.inf:
+        raise InputError(f"--max-volume: must be a finite number > 0, got {args.max_volume}")
+    if args.output is not None:
+        if Path(args.output).suffix.lower() not in (".vtu", ".obj"):
+            raise InputError(f"-o {args.output}: expected a .vtu or .obj file")
+        check_creatable(args.output)
     pressures = np.asarray(args.pressure, dtype=np.float64)
     if not np.all(np.isfinite(pressures)):
         raise InputError("--pressure: values must be finite (Pa, gauge)")

@@ -34,10 +34,17 @@ def run(args: argparse.Namespace) -> int:
     from ..actuate.hardware import load_hardware_config
     from ..actuate.protocol import ChamberState, FaultFlag
 
-    if args.settle is not None and not args.settle >= 0:
-        from ..errors import InputError
+    from ..errors import InputError
 
+    if args.settle is not None and not args.settle >= 0:
         raise InputError(f"--settle: must be >= 0 s, got {args.settle}")
+    if args.settle == float("inf"):
+        raise InputError("--settle: must be a finite time, got inf")
+    # Checked before the port is opened (the device would refuse them too, but only once connected).
+    if args.action == "pulse" and args.chamber < 0:
+        raise InputError(f"chamber: must be a chamber index >= 0, got {args.chamber}")
+    if args.action == "pulse" and args.ms <= 0:
+        raise InputError(f"ms: a pulse must last > 0 ms, got {args.ms}")
     cfg = load_hardware_config(args.config)
     s = cfg.serial
     transport = open_transport(args.port, s.baudrate, s.timeout_s, s.retries, s, settle_s=args.settle)

@@ -172,11 +172,6 @@ class ChamberLayout:
         return len(self.chamber_surfaces)
 
     @property
-    def strain_directions(self) -> tuple[NDArray[np.float64], ...]:
-        """Alias of :attr:`chamber_strain_directions` (the name in the stage contract)."""
-        return self.chamber_strain_directions
-
-    @property
     def n_always_rigid(self) -> int:
         return int(np.sum(self.tet_label == LABEL_ALWAYS_RIGID))
 

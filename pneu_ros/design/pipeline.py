@@ -22,9 +22,9 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import os
 import time
-import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -89,6 +89,22 @@ def check_output_directory(directory: str | os.PathLike[str]) -> None:
     if d.is_dir() and any(d.iterdir()) and not (d / PIPELINE_JSON).is_file():
         raise InputError(f"-o {d}: directory exists, is not empty and holds no {PIPELINE_JSON} "
                          f"(not a pneu design directory); choose another")
+
+
+def design_params(config: dict[str, Any]) -> tuple[Any, Any, Any, Any, Any]:
+    """The parameters of every stage from the design configuration: ``(FemParams, ChamberParams,
+    FrameParams, OptimizeParams, WorkingSurfaceParams)``. Call it first to refuse, before any work,
+    an unknown key, a wrong type or a value out of range (InputError naming ``section.key``)."""
+    from ..config import build_params
+    from ..fem.params import FemParams
+    from ..mesh.remesh import WorkingSurfaceParams
+    from ..optimize import OptimizeParams
+    from .chambers import ChamberParams
+    from .frame import FrameParams
+
+    return (FemParams.from_config(config.get("fem")), build_params(ChamberParams, config.get("chambers"), "chambers"),
+            build_params(FrameParams, config.get("frame"), "frame"), OptimizeParams.from_config(config.get("optimize")),
+            build_params(WorkingSurfaceParams, config.get("surface"), "surface"))
 
 
 Progress = Callable[[str, int, float, float], None]
@@ -177,17 +193,15 @@ def run_design_pipeline(rest_vertices: NDArray[np.float64], faces: NDArray[np.in
             the largest Hausdorff over the targets). If it raises (e.g. a cancel), the run
             stops, DIR is left as it was (no partial bundle) and the exception propagates.
     """
-    from ..config import build_params
-    from ..fem.params import FemParams
-    from ..mesh.remesh import WorkingSurfaceParams, working_surface
-    from ..optimize import OptimizeParams, design_problem, optimize_problem, write_design_bundle
-    from ..optimize.palette import load_palette
     from ..errors import ConvergenceError
+    from ..mesh.remesh import working_surface
+    from ..optimize import design_problem, optimize_problem, write_design_bundle
+    from ..optimize.palette import load_palette
     from ..optimize.snapping import optimize_on_palette
     from ..optimize.strength import design_strength
-    from .chambers import ChamberLayout, ChamberParams, build_chamber_layout, validate_inputs
+    from .chambers import ChamberLayout, build_chamber_layout, validate_inputs
     from .design_mesh import DesignMesh, build_design_mesh
-    from .frame import FrameParams, build_frame_from_layout
+    from .frame import build_frame_from_layout
 
     say = log or (lambda line: None)
     report = progress or (lambda stage, iteration, objective, hausdorff: None)
@@ -197,11 +211,7 @@ def run_design_pipeline(rest_vertices: NDArray[np.float64], faces: NDArray[np.in
     targets = tuple(np.asarray(t, dtype=np.float64) for t in targets)
     names = tuple(target_names)
     # Everything that can be refused for bad input is checked before DIR is touched.
-    fem_params = FemParams.from_config(config.get("fem"))
-    chamber_params = build_params(ChamberParams, config.get("chambers"), "chambers")
-    frame_params = build_params(FrameParams, config.get("frame"), "frame")
-    optimize_params = OptimizeParams.from_config(config.get("optimize"))
-    surface_params = build_params(WorkingSurfaceParams, config.get("surface"), "surface")
+    fem_params, chamber_params, frame_params, optimize_params, surface_params = design_params(config)
     palette = load_palette() if palette is None else palette
     validate_inputs(rest, faces, targets, target_names=names)
     check_output_directory(output)

@@ -31,6 +31,17 @@ def _suffix(path: Path, allowed: tuple[str, ...]) -> str:
     return suffix
 
 
+def _check_readable(path: Path) -> None:
+    """Refuse a path that is not a file, or a file over :data:`~pneu_ros.config.MAX_MESH_BYTES`,
+    before any reader sees it."""
+    from ..config import MAX_MESH_BYTES
+
+    if not path.is_file():
+        raise InputError(f"{path}: {'is a directory, not a mesh file' if path.is_dir() else 'no such file'}")
+    if path.stat().st_size > MAX_MESH_BYTES:
+        raise InputError(f"{path}: larger than {MAX_MESH_BYTES // 2**20} MiB, the limit on a mesh file")
+
+
 def read_surface(path: str | os.PathLike[str], units: str = "mm") -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """Read a triangle surface: ``(V (n, 3) float64 m, F (f, 3) int64)``.
 
@@ -40,8 +51,7 @@ def read_surface(path: str | os.PathLike[str], units: str = "mm") -> tuple[NDArr
     p = Path(path)
     scale = length_scale(units)
     suffix = _suffix(p, SURFACE_SUFFIXES)
-    if not p.is_file():
-        raise InputError(f"{p}: no such file")
+    _check_readable(p)
     if suffix in (".msh", ".vtu"):
         mesh = _meshio_read(p)
         triangles = [c.data for c in mesh.cells if c.type == "triangle"]
@@ -103,8 +113,7 @@ def read_tet_mesh(path: str | os.PathLike[str], units: str = "mm") -> TetMesh:
     p = Path(path)
     scale = length_scale(units)
     _suffix(p, TET_SUFFIXES)
-    if not p.is_file():
-        raise InputError(f"{p}: no such file")
+    _check_readable(p)
     mesh = _meshio_read(p)
     blocks = [k for k, c in enumerate(mesh.cells) if c.type == "tetra"]
     if not blocks:
@@ -165,6 +174,7 @@ def _meshio_read(p: Path):  # type: ignore[no-untyped-def]
 
     import meshio
 
+    _check_readable(p)
     # meshio prints its own message and calls sys.exit(1) on some malformed files.
     captured = io.StringIO()
     try:

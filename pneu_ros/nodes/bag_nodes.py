@@ -5,9 +5,11 @@ from __future__ import annotations
 import importlib
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
+from rclpy.context import Context
 from rclpy.duration import Duration
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
@@ -15,7 +17,14 @@ from rosgraph_msgs.msg import Clock
 
 from ..bags import BagMessage, BagWriter
 from ..errors import InputError
-from . import qos
+from . import qos, topics
+
+# How often the recorder looks for its topics' publishers (s).
+DISCOVERY_PERIOD_S = 0.05
+# The longest the recorder waits in the middleware before it looks at its stop request again (s).
+STOP_POLL_S = 0.05
+# The longest the recorder goes on writing messages already received once asked to stop (s).
+DRAIN_S = 0.5
 
 
 def message_class(msgtype: str) -> type:
@@ -68,15 +77,26 @@ def replay_qos(topic: str, offered: Sequence[Qos]) -> QoSProfile:
 
 
 class BagRecorder(Node):
-    """Subscribes to ``topics`` as their publishers appear and writes every message raw."""
+    """Subscribes to ``topics`` as their publishers appear and writes every message raw.
 
-    def __init__(self, topics: Sequence[str], writer: BagWriter) -> None:
-        super().__init__("pneu_bag_recorder")
+    Its callbacks write to ``writer`` unguarded: spin it in one thread only (as
+    :func:`record_topics` does, in the thread that closes the writer)."""
+
+    def __init__(self, topics: Sequence[str], writer: BagWriter, context: Context | None = None) -> None:
+        super().__init__("pneu_bag_recorder", context=context)
         self._writer = writer
-        self._pending = set(topics)
-        self._lock = threading.Lock()
-        self.create_timer(0.05, self._discover)
+        # Fully qualified, as discovery reports them and as rosbag2 stores them: a relative name
+        # (pneu_ros.nodes.topics) is taken in the recorder's namespace, the root one by default.
+        self._pending = {self._resolved(topic) for topic in topics}
+        self.create_timer(DISCOVERY_PERIOD_S, self._discover)
         self._discover()
+
+    def _resolved(self, topic: str) -> str:
+        try:
+            return self.resolve_topic_name(topic)
+        except RuntimeError as exc:  # rclpy's RCLError: the name is not a valid topic name
+            reason = str(exc).split(": ", 1)[-1].split(", at ", 1)[0]
+            raise InputError(f"topic {topic!r}: {reason}") from None
 
     @property
     def subscribed(self) -> bool:
@@ -107,8 +127,7 @@ class BagRecorder(Node):
             self.get_logger().info(f"recording {topic} [{msgtype}]")
 
     def _on_message(self, topic: str, msgtype: str, data: bytes, offered: Sequence[Qos]) -> None:
-        with self._lock:
-            self._writer.write(topic, msgtype, self.get_clock().now().nanoseconds, data, offered)
+        self._writer.write(topic, msgtype, self.get_clock().now().nanoseconds, data, offered)
 
 
 class BagPlayer(Node):
@@ -126,7 +145,7 @@ class BagPlayer(Node):
                 self._topic_publishers[message.topic] = self.create_publisher(
                     message_class(message.msgtype), message.topic, replay_qos(message.topic, message.qos))
         # /clock (bag time) at a fixed rate, as rosbag2's player does, and at every message.
-        self._clock_publisher = self.create_publisher(Clock, "/clock", 10) if clock_rate else None
+        self._clock_publisher = self.create_publisher(Clock, topics.CLOCK, 10) if clock_rate else None
         self._clock_period = 1.0 / clock_rate if clock_rate else None
         self.published = 0
 
@@ -206,24 +225,58 @@ class _BackgroundSpin:
 
 
 def record_topics(topics: Sequence[str], writer: BagWriter, duration: float | None = None,
-                  count: int | None = None) -> None:
-    """Record ``topics`` into ``writer`` until Ctrl-C, ``duration`` seconds or ``count`` messages."""
-    import rclpy
+                  count: int | None = None, stop: Callable[[], bool] = lambda: False) -> None:
+    """Record ``topics`` into ``writer`` until ``stop()`` is true, ``duration`` seconds pass or
+    ``count`` messages are written; the caller closes ``writer``.
 
-    rclpy.init()
-    spinner = _BackgroundSpin(BagRecorder(topics, writer))
-    start = time.monotonic()
+    ``stop`` is the caller's stop request (``pneu bag record``: a SIGINT or SIGTERM flag). It is
+    checked between the start-up steps and at least every :data:`STOP_POLL_S` while recording.
+    rclpy's own signal handlers are left out: they shut the context down from a thread of
+    their own at any moment, and Python's SIGINT handler raises KeyboardInterrupt wherever the
+    main thread is, so a signal during start-up or shutdown left half-built state behind. The
+    node is spun here, in the calling thread, so that no thread is still in a wait set or a
+    callback when the node, the context and the writer are closed.
+    """
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    if stop():
+        return
+    context = rclpy.Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     try:
-        while rclpy.ok():
-            if duration is not None and time.monotonic() - start >= duration:
-                break
-            if count is not None and writer.count >= count:
-                break
-            time.sleep(0.02)
-    except KeyboardInterrupt:
-        pass
+        if stop():
+            return
+        node = BagRecorder(topics, writer, context=context)
+        executor = SingleThreadedExecutor(context=context)
+        try:
+            executor.add_node(node)
+            end = time.monotonic() + duration if duration is not None else float("inf")
+            while not stop() and (count is None or writer.count < count):
+                remaining = end - time.monotonic()
+                if remaining <= 0:
+                    break
+                executor.spin_once(timeout_sec=min(STOP_POLL_S, remaining))
+            if stop():
+                _drain(executor, writer)
+        finally:
+            executor.shutdown()
+            node.destroy_node()
     finally:
-        spinner.close()
+        rclpy.try_shutdown(context=context)
+
+
+def _drain(executor: Executor, writer: BagWriter) -> None:
+    """Write what the middleware already delivered, as rosbag2's recorder does on Ctrl-C: until
+    a few rounds in a row write nothing (one round may run the discovery timer instead), for at
+    most :data:`DRAIN_S`."""
+    end = time.monotonic() + DRAIN_S
+    idle = 0
+    while idle < 3 and time.monotonic() < end:
+        written = writer.count
+        executor.spin_once(timeout_sec=0)
+        idle = idle + 1 if writer.count == written else 0
 
 
 def play_messages(messages: Sequence[BagMessage], rate: float = 1.0, clock_rate: float | None = None,

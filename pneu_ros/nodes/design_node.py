@@ -22,6 +22,7 @@ from pneu_msgs.msg import Design
 
 from ..errors import InputError, PneuError
 from . import qos, topics
+from .parameters import check_values, non_empty, read_only
 from .runner import run_node
 
 
@@ -50,7 +51,9 @@ def design_message(bundle: Path) -> Design:
 class DesignNode(Node):
     def __init__(self) -> None:
         super().__init__("design_node")
-        self.declare_parameter("bundle_path", "", ParameterDescriptor(description="design bundle directory"))
+        # frame_id is read at each publication; a new design comes through the ~/design action.
+        check_values(self, {"frame_id": non_empty})
+        self.declare_parameter("bundle_path", "", read_only("design bundle directory"))
         self.declare_parameter("frame_id", topics.OBJECT_FRAME, ParameterDescriptor(
             description="header.frame_id of the geometry messages (the object's rest frame, m)"))
         self._publisher = self.create_publisher(Design, topics.DESIGN, qos.LATCHED)

@@ -27,15 +27,18 @@ class GraphClient:
 
     ``listen`` subscribes to the valve states, valve commands and predicted surfaces and keeps
     every message (for a demo or a test); a long-lived client that only publishes the clock or
-    calls services passes False, so that it does not accumulate them.
+    calls services passes False, so that it does not accumulate them. ``namespace`` is the
+    graph's (``pneu graph --namespace``): the client's relative names resolve in it, as the
+    nodes' do.
     """
 
-    def __init__(self, name: str = "pneu_graph_client", domain_id: int | None = None, listen: bool = True) -> None:
+    def __init__(self, name: str = "pneu_graph_client", domain_id: int | None = None, listen: bool = True,
+                 namespace: str = "") -> None:
         self.context = rclpy.Context()
         # No rclpy signal handlers: the caller (pneu graph, a test) owns Ctrl-C, and handlers
         # installed for a non-default context would outlive close().
         rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = Node(name, context=self.context)
+        self.node = Node(name, context=self.context, namespace=namespace or None)
         self.valve_states: list[ValveState] = []
         self.commands: list[ValveCommand] = []
         self.surfaces: list[PredictedSurface] = []
@@ -72,7 +75,7 @@ class GraphClient:
         """Publish ``now_s()`` (s) on /clock every ``period_s`` s of wall time, so that nodes with
         ``use_sim_time`` follow that clock (the firmware simulator's, which falls behind the wall
         clock on a loaded machine)."""
-        publisher = self.node.create_publisher(Clock, "/clock", 10)
+        publisher = self.node.create_publisher(Clock, topics.CLOCK, 10)
 
         def publish() -> None:
             ns = int(round(now_s() * 1e9))

@@ -8,37 +8,80 @@ publishes ``/pneu/pose_target``. Services (std_srvs/Trigger): ``~/start``, ``~/s
 waits (answering "waiting for ...") until the clock is valid and something subscribes to
 ``/pneu/pose_target``: the targets are volatile, and steps published before DDS has matched a
 subscriber would be lost.
+
+Action ``~/play_sequence`` (pneu_msgs/action/PlaySequence), after nav2's FollowWaypoints: the
+goal is a sequence as YAML/JSON text or a file path (exactly one), parsed and checked against
+the design as ``~/script`` and ``sequence_file`` are. Feedback at each step and every
+:data:`FEEDBACK_PERIOD_S`: state, step, target, time left (s). A cancel stops the playback
+before it is acknowledged. A new valid goal preempts the one playing (as nav2's action servers
+do), which ends aborted with outcome PREEMPTED, as it does when a replacing ``~/script`` or
+``~/stop`` takes over; a ``mode: append`` script extends it. A bad goal is accepted and aborted at
+once with the parser's one-line reason (a ROS 2 goal rejection carries no reason) and leaves the
+playback alone.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import threading
+import time
+from typing import Any
 
+from action_msgs.msg import GoalStatus
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.action import ActionServer, CancelResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from pneu_msgs.action import PlaySequence
 from pneu_msgs.msg import Design, PoseTarget
 
-from ..actuate.sequence import PoseSequence, SequencePlayer, load_sequence, parse_sequence_text
+from ..actuate.sequence import PoseSequence, SequencePlayer, StepEvent, load_sequence, parse_sequence_text
 from ..errors import InputError
 from . import qos, topics
+from .parameters import read_only
 from .runner import run_node
 
 
 # Shortest poll period (s): a step due sooner is polled for after this.
 MIN_TICK_S = 0.0005
+# Longest time (s) between two feedback messages of a ~/play_sequence goal (one is sent at each
+# step too); also how soon a goal notices that the node is shutting down.
+FEEDBACK_PERIOD_S = 0.2
+# How long (s) a cancelled goal waits for rclpy to move it to CANCELING, which rclpy does right
+# after the cancel callback returns: only a CANCELING goal may end as CANCELED.
+CANCELING_WAIT_S = 5.0
+
+Outcome = PlaySequence.Result
+
+
+@dataclasses.dataclass(eq=False)
+class _Goal:
+    """A ~/play_sequence goal. Changed under the node's lock; ``wake`` tells its execute loop."""
+
+    handle: Any  # rclpy.action.server.ServerGoalHandle
+    wake: threading.Event = dataclasses.field(default_factory=threading.Event)
+    sequence_id: int = 0  # the player's id of this goal's sequence (PoseTarget.sequence_id)
+    outcome: int = Outcome.UNKNOWN  # set once, when the goal ends
+    message: str = ""
+    steps_published: int = 0
+    steps_skipped: int = 0  # due steps whose target name no design has resolved
+    last: StepEvent | None = None  # the target being held
 
 
 class PoseSequencerNode(Node):
     def __init__(self) -> None:
         super().__init__("pose_sequencer_node")
-        self.declare_parameter("sequence_file", "", ParameterDescriptor(description="YAML sequence to load at start"))
-        self.declare_parameter("autostart", False, ParameterDescriptor(description="start playing once loaded"))
-        self.declare_parameter("tick_period", 0.05, ParameterDescriptor(
-            description="longest s between polls of the sequence (a step is polled for when it is due)",
+        # sequence_file and tick_period are read once (later sequences come through ~/script or
+        # ~/play_sequence); autostart is read at each replacing script.
+        self.declare_parameter("sequence_file", "", read_only(
+            "YAML sequence to load at start; later ones come through ~/script or ~/play_sequence"))
+        self.declare_parameter("autostart", False, ParameterDescriptor(
+            description="start playing once loaded (at start, and after each replacing ~/script)"))
+        self.declare_parameter("tick_period", 0.05, read_only(
+            "longest s between polls of the sequence (a step is polled for when it is due)",
             floating_point_range=[FloatingPointRange(from_value=MIN_TICK_S, to_value=1.0)]))
         self._lock = threading.Lock()
         self._player = SequencePlayer()
@@ -56,6 +99,13 @@ class PoseSequencerNode(Node):
         self.create_subscription(Design, topics.DESIGN, self._on_design, qos.LATCHED)
         for name in ("start", "stop", "pause", "resume"):
             self.create_service(Trigger, f"~/{name}", getattr(self, f"_srv_{name}"))
+        self._goals: dict[bytes, _Goal] = {}  # goals not yet ended, by goal id
+        self._goal: _Goal | None = None  # the goal that owns the playback
+        # Reentrant: a goal's execute callback runs as long as its sequence and must not block a
+        # preempting goal or a cancel (the timer and services keep the default group).
+        self._action = ActionServer(self, PlaySequence, "~/play_sequence", execute_callback=self._execute_goal,
+                                    handle_accepted_callback=self._on_goal_accepted, cancel_callback=self._on_cancel,
+                                    callback_group=ReentrantCallbackGroup())
         path = self.get_parameter("sequence_file").value
         if path:
             self._load(load_sequence(path), "replace")
@@ -123,17 +173,24 @@ class PoseSequencerNode(Node):
                 resolved = self._resolve(self._source)
                 self._player.sequence = dataclasses.replace(self._player.sequence, steps=resolved.steps)
 
+    def _check_against_design(self, sequence: PoseSequence, source: str) -> None:
+        """Once a design is known, a step it cannot play refuses the sequence (InputError naming
+        ``source``); before, names stay unresolved until a design arrives."""
+        if self._target_names:
+            try:
+                sequence.resolved(self._target_names)
+            except InputError as exc:
+                raise InputError(f"{source}: {exc}") from None
+
     def _on_script(self, msg: String) -> None:
         with self._lock:
             try:
                 sequence, mode = parse_sequence_text(msg.data, "~/script")
-                if self._target_names:  # a design is known: a step it cannot play refuses the script
-                    try:
-                        sequence.resolved(self._target_names)
-                    except InputError as exc:
-                        raise InputError(f"~/script: {exc}") from None
+                self._check_against_design(sequence, "~/script")
                 was_playing = self._player.state == "playing"
                 self._load(sequence, mode)
+                if mode == "replace" and self._goal is not None:
+                    self._end_goal(self._goal, Outcome.PREEMPTED, "preempted: a ~/script replaced the sequence")
                 if mode == "replace" and (was_playing or self.get_parameter("autostart").value):
                     self._start()
                 self.get_logger().info(f"script: {mode} with {len(sequence.steps)} step(s)")
@@ -148,10 +205,13 @@ class PoseSequencerNode(Node):
             if self._start_pending:
                 self._start()
             events = self._player.poll(self._now())
+            goal = self._goal
             for event in events:
                 if event.step.index is None:
                     self.get_logger().error(f"step {event.step_number}: target {event.step.target!r} "
                                             "is unresolved (no design received yet); skipped")
+                    if goal is not None:
+                        goal.steps_skipped += 1
                     continue
                 msg = PoseTarget()
                 msg.header.stamp = self.get_clock().now().to_msg()
@@ -161,6 +221,14 @@ class PoseSequencerNode(Node):
                 msg.step = event.step_number
                 msg.hold_s = event.step.hold_s
                 self._publisher.publish(msg)
+                if goal is not None:
+                    goal.steps_published += 1
+                    goal.last = event
+                    goal.wake.set()
+            if goal is not None and self._player.state == "finished":
+                skipped = f", {goal.steps_skipped} step(s) skipped (unresolved target)" if goal.steps_skipped else ""
+                self._end_goal(goal, Outcome.COMPLETED,
+                               f"completed: {goal.steps_published} target(s) published{skipped}")
             self._schedule()
 
     def _trigger(self, response: Trigger.Response, action) -> Trigger.Response:  # type: ignore[no-untyped-def]
@@ -179,8 +247,9 @@ class PoseSequencerNode(Node):
 
     def _srv_stop(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         def stop() -> None:
-            self._start_pending = False
-            self._player.stop()
+            self._stop_playback()
+            if self._goal is not None:
+                self._end_goal(self._goal, Outcome.PREEMPTED, "preempted: stopped by ~/stop")
         return self._trigger(response, stop)
 
     def _srv_pause(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -188,6 +257,137 @@ class PoseSequencerNode(Node):
 
     def _srv_resume(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         return self._trigger(response, lambda: self._player.resume(self._now()))
+
+    # ~/play_sequence. _stop_playback, _end_goal and _fill_feedback_locked expect self._lock held.
+
+    def _stop_playback(self) -> None:
+        self._start_pending = False
+        self._player.stop()
+
+    def _end_goal(self, goal: _Goal, outcome: int, message: str) -> None:
+        """End ``goal`` (its execute loop reports it); the first outcome set stands."""
+        if goal.outcome == Outcome.UNKNOWN:
+            goal.outcome, goal.message = outcome, message
+        if self._goal is goal:
+            self._goal = None
+        goal.wake.set()
+
+    def _on_goal_accepted(self, handle: Any) -> None:
+        """Every goal is accepted (a rejection carries no reason) and known before it executes."""
+        with self._lock:
+            self._goals.setdefault(bytes(handle.goal_id.uuid), _Goal(handle))
+        handle.execute()
+
+    def _goal_sequence(self, request: PlaySequence.Goal) -> PoseSequence:
+        """The goal's sequence, parsed and checked as ``~/script`` (text) or ``sequence_file`` (a
+        path) would be; InputError with the same one-line reason otherwise."""
+        text, path = request.sequence, request.sequence_file
+        if bool(text.strip()) == bool(path.strip()):
+            raise InputError("goal: give exactly one of sequence (YAML or JSON text) and sequence_file (a path); "
+                             + ("both are set" if text.strip() else "both are empty"))
+        if text.strip():
+            source = "goal.sequence"
+            sequence, mode = parse_sequence_text(text, source)
+            if mode == "append":
+                raise InputError(f"{source}: mode 'append' is for ~/script; a goal replaces the sequence")
+        else:
+            source = path
+            sequence = load_sequence(path)
+        self._check_against_design(sequence, source)
+        return sequence
+
+    def _on_cancel(self, handle: Any) -> CancelResponse:
+        """Stop the playback before the cancel is acknowledged, so that no target of the goal is
+        published after the client hears that it was accepted."""
+        key = bytes(handle.goal_id.uuid)
+        with self._lock:
+            goal = self._goals.get(key)
+            if goal is None and handle.status == GoalStatus.STATUS_ACCEPTED:
+                goal = self._goals.setdefault(key, _Goal(handle))  # cancelled before _on_goal_accepted ran
+            if goal is None or goal.outcome != Outcome.UNKNOWN:
+                return CancelResponse.REJECT  # it has ended, and its result is on the way
+            if self._goal is goal:
+                self._stop_playback()
+                self._schedule()
+            self._end_goal(goal, Outcome.CANCELLED, f"cancelled after {goal.steps_published} target(s)")
+        self.get_logger().info(f"play_sequence: {goal.message}")
+        return CancelResponse.ACCEPT
+
+    def _execute_goal(self, handle: Any) -> PlaySequence.Result:
+        with self._lock:
+            goal = self._goals.setdefault(bytes(handle.goal_id.uuid), _Goal(handle))
+        try:
+            sequence = self._goal_sequence(handle.request)
+        except InputError as exc:
+            message = " ".join(str(exc).split())
+            self.get_logger().error(f"play_sequence: {message}")
+            with self._lock:
+                self._end_goal(goal, Outcome.FAILED, message)
+        else:
+            with self._lock:
+                if goal.outcome == Outcome.UNKNOWN:  # not cancelled while it was parsed
+                    if self._goal is not None:
+                        self._end_goal(self._goal, Outcome.PREEMPTED, "preempted by a new goal")
+                    self._load(sequence, "replace")
+                    goal.sequence_id = self._player.sequence_id
+                    self._goal = goal
+                    self._start()
+                    self._schedule()
+            self.get_logger().info(f"play_sequence: {len(sequence.steps)} step(s)"
+                                   f"{', looping' if sequence.loop else ''}")
+        self._follow_goal(goal)
+        result = PlaySequence.Result(outcome=goal.outcome, message=goal.message,
+                                     steps_published=goal.steps_published)
+        if goal.outcome == Outcome.COMPLETED:
+            handle.succeed()
+        elif goal.outcome == Outcome.CANCELLED and handle.is_cancel_requested:
+            handle.canceled()
+        else:
+            handle.abort()
+        with self._lock:  # only now: until the goal is terminal, a cancel must find it (and be refused)
+            self._goals.pop(bytes(handle.goal_id.uuid), None)
+        if goal.outcome != Outcome.CANCELLED:
+            self.get_logger().info(f"play_sequence: {goal.message}")
+        return result
+
+    def _follow_goal(self, goal: _Goal) -> None:
+        """Send feedback until the goal ends (the timer, a cancel, a preemption or the shutdown ends it)."""
+        feedback = PlaySequence.Feedback()
+        cancel_deadline = None
+        while True:
+            with self._lock:
+                if goal.outcome == Outcome.UNKNOWN and not self._spinning():
+                    if self._goal is goal:
+                        self._stop_playback()
+                    self._end_goal(goal, Outcome.FAILED, "the node shut down")
+                if goal.outcome == Outcome.UNKNOWN:
+                    self._fill_feedback_locked(goal, feedback)
+            if goal.outcome == Outcome.CANCELLED and not goal.handle.is_cancel_requested:
+                cancel_deadline = cancel_deadline or time.monotonic() + CANCELING_WAIT_S
+                if time.monotonic() < cancel_deadline:
+                    time.sleep(0.005)
+                    continue
+            if goal.outcome != Outcome.UNKNOWN:
+                return
+            goal.handle.publish_feedback(feedback)
+            goal.wake.wait(FEEDBACK_PERIOD_S)
+            goal.wake.clear()
+
+    def _fill_feedback_locked(self, goal: _Goal, feedback: PlaySequence.Feedback) -> None:
+        feedback.state = f"waiting for {self._pending_reason}" if self._start_pending else self._player.state
+        feedback.step = goal.last.step_number if goal.last is not None else -1
+        feedback.step_count = len(self._player.sequence.steps) if self._player.sequence is not None else 0
+        index = goal.last.step.index if goal.last is not None else None
+        feedback.target_index = index if index is not None else -1
+        feedback.target_name = goal.last.step.target if goal.last is not None else ""
+        feedback.time_left = self._player.time_left(self._now())
+        feedback.sequence_id = goal.sequence_id
+
+    def _spinning(self) -> bool:
+        """False once the executor shuts down (it drops its nodes first, then waits for the running
+        callbacks): a goal waiting for a looping sequence would otherwise hold up the exit."""
+        executor = self.executor
+        return self.context.ok() and executor is not None and self in executor.get_nodes()
 
 
 def main(args: list[str] | None = None) -> int:

@@ -1,8 +1,10 @@
 """simulation_node: predicts the object's shape for commanded chamber pressures.
 
-Parameters: ``bundle_path`` ('' waits for ``/pneu/design``), ``curve_samples``,
-``hausdorff_samples``. Subscribes ``/pneu/chamber_pressures``; publishes
-``/pneu/predicted_surface``. Services ``~/simulate`` (pressures in, volumes and shape out)
+Parameters: ``bundle_path`` ('' waits for ``pneu/design``), ``frame_id``, ``curve_samples``,
+``hausdorff_samples``, ``marker_full_scale``. Subscribes ``pneu/chamber_pressures``; publishes
+``pneu/predicted_surface`` and, for RViz or Foxglove, the same surface as a
+``visualization_msgs/Marker`` on ``pneu/predicted_surface_marker`` (see :func:`marker_message`
+for what its colours mean). Services ``~/simulate`` (pressures in, volumes and shape out)
 and ``~/get_volume_curves`` (each chamber's V(p), for the valve driver).
 
 Solves run on a worker thread and only the newest commanded pressures are solved, so a fast
@@ -13,22 +15,30 @@ from __future__ import annotations
 
 import threading
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from geometry_msgs.msg import Point
-from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from shape_msgs.msg import Mesh, MeshTriangle
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import Marker
 
 from pneu_msgs.msg import ChamberPressures, Design, PredictedSurface, VolumeCurve
 from pneu_msgs.srv import GetVolumeCurves, Simulate
 
 from ..errors import PneuError
 from ..optimize.bundle import load_design_bundle
+from ..optimize.distance_colours import DEFAULT_FULL_SCALE, NO_TARGET_COLOUR, surface_marker_arrays
 from ..optimize.predict import Prediction, ShapePredictor
 from . import qos, topics
+from .parameters import check_values, non_empty, read_only
 from .runner import run_node
+
+if TYPE_CHECKING:
+    from builtin_interfaces.msg import Time
 
 
 def mesh_message(vertices: np.ndarray, faces: np.ndarray) -> Mesh:
@@ -39,16 +49,49 @@ def mesh_message(vertices: np.ndarray, faces: np.ndarray) -> Mesh:
     return mesh
 
 
+def marker_message(points: np.ndarray, colours: np.ndarray, frame_id: str, stamp: Time) -> Marker:
+    """The predicted surface as a TRIANGLE_LIST Marker that RViz and Foxglove draw as it is.
+
+    ``points (3f, 3)`` m, three per triangle, and ``colours (3f, 4)`` RGBA, one per point (see
+    :func:`pneu_ros.optimize.distance_colours.surface_marker_arrays`): blue where the predicted
+    surface lies on the commanded target's surface, shading through purple to red at
+    ``marker_full_scale`` metres away and beyond; uniform grey when no target was commanded (the
+    rest pose). Identity pose and unit scale, so the points are in ``frame_id`` as they are; one
+    namespace and id, so each marker replaces the last one, and no lifetime (it stays until then).
+    """
+    marker = Marker()
+    marker.header.frame_id = frame_id
+    marker.header.stamp = stamp
+    marker.ns = "predicted_surface"
+    marker.id = 0
+    marker.type = Marker.TRIANGLE_LIST
+    marker.action = Marker.ADD
+    marker.pose.orientation.w = 1.0
+    marker.scale.x = marker.scale.y = marker.scale.z = 1.0
+    # Used by viewers that ignore per-vertex colours; the per-point colours override it.
+    marker.color = ColorRGBA(r=NO_TARGET_COLOUR[0], g=NO_TARGET_COLOUR[1], b=NO_TARGET_COLOUR[2], a=1.0)
+    marker.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in points]
+    marker.colors = [ColorRGBA(r=float(r), g=float(g), b=float(b), a=float(a)) for r, g, b, a in colours]
+    return marker
+
+
 class SimulationNode(Node):
     def __init__(self) -> None:
         super().__init__("simulation_node")
-        self.declare_parameter("bundle_path", "", ParameterDescriptor(description="design bundle directory"))
+        # bundle_path is read once; the others when used: frame_id and marker_full_scale at each
+        # prediction, curve_samples at each sweep, hausdorff_samples at the next design.
+        check_values(self, {"frame_id": non_empty})
+        self.declare_parameter("bundle_path", "", read_only("design bundle directory ('' waits for pneu/design)"))
         self.declare_parameter("frame_id", topics.OBJECT_FRAME, ParameterDescriptor(
             description="header.frame_id of the geometry messages (the object's rest frame, m)"))
         self.declare_parameter("curve_samples", 9, ParameterDescriptor(
             description="pressures per V(p) curve", integer_range=[IntegerRange(from_value=2, to_value=200)]))
         self.declare_parameter("hausdorff_samples", 4000, ParameterDescriptor(
             description="surface samples for the mismatch", integer_range=[IntegerRange(from_value=100, to_value=200000)]))
+        self.declare_parameter("marker_full_scale", DEFAULT_FULL_SCALE, ParameterDescriptor(
+            description="distance (m) of the predicted surface from the commanded target drawn red in the marker; "
+                        "blue is on the target",
+            floating_point_range=[FloatingPointRange(from_value=1e-6, to_value=1.0)]))
         self._predictor: ShapePredictor | None = None
         self._design_lock = threading.Lock()
         self._curves: list[VolumeCurve] | None = None
@@ -57,6 +100,7 @@ class SimulationNode(Node):
         self._latest: ChamberPressures | None = None
         self._stopping = False
         self._surface_pub = self.create_publisher(PredictedSurface, topics.PREDICTED_SURFACE, qos.STATE)
+        self._marker_pub = self.create_publisher(Marker, topics.PREDICTED_SURFACE_MARKER, qos.STATE)
         services = MutuallyExclusiveCallbackGroup()
         self.create_service(Simulate, "~/simulate", self._srv_simulate, callback_group=services)
         self.create_service(GetVolumeCurves, "~/get_volume_curves", self._srv_curves, callback_group=services)
@@ -103,7 +147,9 @@ class SimulationNode(Node):
             predictor = self._predictor
             try:
                 prediction = predictor.predict(list(msg.pressures))
-                self._surface_pub.publish(self._surface_message(predictor, prediction))
+                surface = self._surface_message(predictor, prediction)
+                self._surface_pub.publish(surface)
+                self._marker_pub.publish(self._marker_message(predictor, prediction, msg.target_index, surface))
             except PneuError as exc:
                 self.get_logger().error(f"simulate {list(msg.pressures)} Pa: {exc}")
             except Exception as exc:  # noqa: BLE001 - the worker must outlive one failed solve
@@ -120,6 +166,20 @@ class SimulationNode(Node):
         out.mismatch = float(prediction.mismatch)
         out.converged = prediction.converged
         return out
+
+    def _marker_message(self, predictor: ShapePredictor, prediction: Prediction, target_index: int,
+                        surface: PredictedSurface) -> Marker:
+        """The marker of ``surface``: its frame and stamp, coloured by distance to the commanded target."""
+        targets = predictor.bundle.targets
+        target = None
+        if 0 <= target_index < len(targets):
+            target = targets[target_index]
+        elif target_index >= 0:
+            self.get_logger().warning(f"chamber pressures name target {target_index}, the design has "
+                                      f"{len(targets)}: marker drawn without distances", throttle_duration_sec=5.0)
+        points, colours = surface_marker_arrays(prediction.vertices, predictor.bundle.outer_faces, target,
+                                                self.get_parameter("marker_full_scale").value)
+        return marker_message(points, colours, surface.header.frame_id, surface.header.stamp)
 
     def _srv_simulate(self, request: Simulate.Request, response: Simulate.Response) -> Simulate.Response:
         predictor = self._predictor

@@ -259,7 +259,7 @@ def load_design_bundle(directory: str | os.PathLike[str]) -> DesignBundle:
                           for j in range(len(design["target_names"]))),
             equilibria=tuple(np.asarray(data[f"equilibrium_{j}"], dtype=np.float64)
                              for j in range(len(design["target_names"])) if f"equilibrium_{j}" in data))
-    except (KeyError, ValueError, OSError) as exc:
+    except (KeyError, ValueError, OSError, TypeError) as exc:  # TypeError: design.json is not a mapping
         raise InputError(f"{d}: unreadable design bundle ({type(exc).__name__}: {exc})") from None
     for j, target in enumerate(bundle.targets):
         if target.shape != (bundle.n_outer, 3):

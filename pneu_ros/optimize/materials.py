@@ -22,23 +22,23 @@ import dataclasses
 
 import numpy as np
 import scipy.sparse as sp
+from scipy import special
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError
 
 
 def sigmoid(t: ArrayLike) -> NDArray[np.float64]:
-    """β = 1 / (1 + exp(-t)), computed without overflow."""
-    t = np.asarray(t, dtype=np.float64)
-    return np.where(t >= 0, 1.0 / (1.0 + np.exp(-np.abs(t))), np.exp(-np.abs(t)) / (1.0 + np.exp(-np.abs(t))))
+    """β = 1 / (1 + exp(-t)) (scipy's expit: no overflow at large |t|)."""
+    return np.asarray(special.expit(np.asarray(t, dtype=np.float64)), dtype=np.float64)
 
 
 def logit(beta: ArrayLike) -> NDArray[np.float64]:
-    """t with sigmoid(t) = β, β in (0, 1)."""
+    """t with sigmoid(t) = β, β in (0, 1); InputError outside."""
     b = np.asarray(beta, dtype=np.float64)
     if np.any((b <= 0) | (b >= 1)):
         raise InputError("beta: must lie strictly inside (0, 1)")
-    return np.log(b) - np.log1p(-b)
+    return np.asarray(special.logit(b), dtype=np.float64)
 
 
 def interpolate_modulus(beta: ArrayLike, soft: float, stiff: float, interpolation: str = "linear"

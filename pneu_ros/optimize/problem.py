@@ -39,6 +39,7 @@ from collections.abc import Sequence
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.spatial.transform import Rotation
 from numpy.typing import NDArray
 
 from ..errors import InputError
@@ -113,12 +114,8 @@ class State:
 
 
 def rotation_from_vector(omega: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Rodrigues: the rotation exp([ω]×), ``(3, 3)``."""
-    angle = float(np.linalg.norm(omega))
-    k = np.array([[0.0, -omega[2], omega[1]], [omega[2], 0.0, -omega[0]], [-omega[1], omega[0], 0.0]])
-    if angle < 1e-12:
-        return np.eye(3) + k
-    return np.eye(3) + np.sin(angle) / angle * k + (1 - np.cos(angle)) / angle**2 * (k @ k)
+    """The rotation exp([ω]×), ``(3, 3)``, for a rotation vector ``omega (3,)`` (rad)."""
+    return np.asarray(Rotation.from_rotvec(omega).as_matrix(), dtype=np.float64)
 
 
 class _FactorCopy:

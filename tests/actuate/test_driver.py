@@ -13,7 +13,9 @@ from pneu_ros.actuate.protocol import Limits, MessageType
 from pneu_ros.actuate.sequence import REST_INDEX
 from pneu_ros.actuate.transport import EmulatorTransport, ManualClock
 
-LIMITS = Limits(max_pulse_ms=2000, inflate_budget_ms=10000, full_vent_ms=1500)
+# The fake clock jumps seconds between frames: a watchdog longer than any jump keeps the
+# heartbeat from venting in between (these tests are about partial vents, not link loss).
+LIMITS = Limits(max_pulse_ms=2000, inflate_budget_ms=10000, full_vent_ms=1500, heartbeat_ms=5000)
 
 
 def make_driver(pressures):

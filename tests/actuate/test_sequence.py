@@ -146,3 +146,28 @@ def test_appending_to_a_finished_sequence_keeps_the_appended_holds():
     assert [e.step.index for e in player.poll(0.8)] == [1]
     assert player.poll(1.2) == []
     assert [e.step.index for e in player.poll(1.3)] == [0]
+
+
+def test_time_left_runs_down_with_the_holds_stops_in_a_pause_and_counts_a_loop_by_pass():
+    seq, _ = parse_sequence({"steps": [{"index": 0, "hold": 1.0}, {"index": 1, "hold": 2.0}]})
+    player = SequencePlayer()
+    assert player.time_left(0.0) == 0.0  # nothing loaded
+    player.load(seq)
+    assert player.time_left(5.0) == pytest.approx(3.0)  # loaded, not started: all of it
+    player.start(10.0)
+    player.poll(10.0)
+    assert player.time_left(10.25) == pytest.approx(2.75)
+    player.pause(10.5)
+    assert player.time_left(20.0) == pytest.approx(2.5)
+    player.resume(20.0)
+    player.poll(20.5)
+    assert player.time_left(21.0) == pytest.approx(1.5)
+    player.poll(22.5)
+    assert player.state == "finished" and player.time_left(22.5) == 0.0
+
+    looping, _ = parse_sequence({"loop": True, "steps": [{"index": 0, "hold": 1.0}, {"index": 1, "hold": 1.0}]})
+    player.load(looping)
+    player.start(0.0)
+    for now in (0.0, 1.0, 2.0):  # the second pass begins at 2 s
+        player.poll(now)
+    assert player.time_left(2.25) == pytest.approx(1.75)

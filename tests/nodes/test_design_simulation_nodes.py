@@ -14,6 +14,7 @@ from action_msgs.msg import GoalStatus
 from rclpy.action import ActionClient
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker
 
 from pneu_msgs.action import Design as DesignAction
 from pneu_msgs.msg import ChamberPressures, Design, PredictedSurface, ValveCommand
@@ -21,6 +22,7 @@ from pneu_msgs.srv import GetVolumeCurves, Simulate
 from pneu_ros.fem.pneumatic import chamber_volume
 from pneu_ros.nodes import qos, topics
 from pneu_ros.optimize.bundle import load_design_bundle
+from pneu_ros.optimize.distance_colours import NO_TARGET_COLOUR, surface_marker_arrays
 
 from conftest import FAST
 
@@ -136,6 +138,59 @@ def test_simulation_node_serves_shapes_curves_and_predictions(ros, bundle_dir):
     assert surface.nearest_target == 0 and surface.mismatch == pytest.approx(answer.mismatch)
     assert surface.header.frame_id == topics.OBJECT_FRAME
     assert ros.stop(proc) == 0
+
+
+def test_simulation_node_publishes_the_surface_as_a_marker_coloured_by_distance_to_the_target(ros, bundle_dir):
+    """The Marker beside each PredictedSurface: a triangle list of the same surface, in the
+    ``frame_id`` parameter's frame with the same stamp, coloured by distance to the commanded target."""
+    bundle = load_design_bundle(bundle_dir)
+    full_scale = 0.002
+    proc = ros.start("simulation_node", parameters={"bundle_path": str(bundle_dir), "frame_id": "rig_object",
+                                                    "marker_full_scale": full_scale})
+    node = ros.node("marker_client")
+    surfaces: list[PredictedSurface] = []
+    markers: list[Marker] = []
+    node.create_subscription(PredictedSurface, topics.PREDICTED_SURFACE, surfaces.append, qos.STATE)
+    node.create_subscription(Marker, topics.PREDICTED_SURFACE_MARKER, markers.append, qos.STATE)
+    publisher = node.create_publisher(ChamberPressures, topics.CHAMBER_PRESSURES, qos.COMMANDS)
+    assert ros.spin_until(lambda: publisher.get_subscription_count() > 0, timeout=60), ros.log_of(proc)
+    faces = bundle.outer_faces
+
+    publisher.publish(ChamberPressures(chamber_names=list(bundle.chamber_names), pressures=list(bundle.pressures[0]),
+                                       target_index=0))
+    assert ros.spin_until(lambda: surfaces and markers, timeout=120), ros.log_of(proc)
+    surface, marker = surfaces[-1], markers[-1]
+    assert marker.type == Marker.TRIANGLE_LIST and marker.action == Marker.ADD
+    assert marker.header.frame_id == "rig_object" == surface.header.frame_id
+    assert marker.header.stamp == surface.header.stamp
+    assert (marker.scale.x, marker.scale.y, marker.scale.z) == (1.0, 1.0, 1.0) and marker.pose.orientation.w == 1.0
+    assert len(marker.points) == 3 * len(faces) == 3 * len(surface.mesh.triangles)
+    assert len(marker.colors) == len(marker.points)
+    vertices = np.array([(p.x, p.y, p.z) for p in surface.mesh.vertices])
+    points = np.array([(p.x, p.y, p.z) for p in marker.points])
+    np.testing.assert_array_equal(points, vertices[faces.reshape(-1)])  # the same surface, corner by corner
+    colours = np.array([(c.r, c.g, c.b, c.a) for c in marker.colors])
+    _, expected = surface_marker_arrays(vertices, faces, bundle.targets[0], full_scale)
+    np.testing.assert_allclose(colours, expected, atol=1e-6)  # ColorRGBA is float32
+    # The coarse one-iteration design misses its target by different amounts in different places.
+    assert np.ptp(colours[:, 0]) > 0.05, f"red from {colours[:, 0].min()} to {colours[:, 0].max()}"
+
+    # The rest pose names no target: one neutral colour.
+    publisher.publish(ChamberPressures(chamber_names=list(bundle.chamber_names),
+                                       pressures=[0.0] * len(bundle.chamber_names), target_index=-1))
+    assert ros.spin_until(lambda: len(surfaces) >= 2 and len(markers) >= 2, timeout=120), ros.log_of(proc)
+    rest = markers[-1]
+    assert rest.header.stamp == surfaces[-1].header.stamp and len(rest.points) == 3 * len(faces)
+    np.testing.assert_allclose([(c.r, c.g, c.b, c.a) for c in rest.colors],
+                               np.tile(NO_TARGET_COLOUR, (len(rest.points), 1)), atol=1e-6)
+    assert ros.stop(proc) == 0
+
+
+def test_simulation_node_refuses_a_marker_full_scale_out_of_range(ros):
+    proc = ros.start("simulation_node", "--ros-args", "-p", "marker_full_scale:=0.0")
+    assert proc.wait(30) == 2
+    log = ros.log_of(proc)
+    assert "marker_full_scale" in log and "Traceback" not in log and log.strip().count("\n") == 0, log
 
 
 def test_valve_driver_takes_its_curves_from_the_simulation_node(ros, bundle_dir):

@@ -3,13 +3,20 @@
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
+import pytest
 
+from action_msgs.msg import GoalStatus
+from rclpy.action import ActionClient
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from pneu_msgs.action import PlaySequence
 from pneu_msgs.msg import Design, PoseTarget
+from pneu_ros.actuate.sequence import load_sequence, parse_sequence_text
+from pneu_ros.errors import InputError
 from pneu_ros.nodes import qos, topics
 
 
@@ -176,4 +183,169 @@ def test_named_steps_follow_each_new_design_and_appended_names_resolve(ros):
     count = len(received)
     assert ros.spin_until(lambda: len(received) >= count + 6, timeout=10)
     assert {(m.target_name, m.index) for m in received[-2:]} == {("bend", 0), ("stretch", 1)}
+    assert "Traceback" not in ros.log_of(proc)
+
+
+# ~/play_sequence
+
+def _stamp(msg: PoseTarget) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def _action_client(ros, node):
+    client = ActionClient(node, PlaySequence, "/pose_sequencer_node/play_sequence")
+    ros.discover(client.server_is_ready, "action /pose_sequencer_node/play_sequence", timeout=30)
+    return client
+
+
+def _send(ros, client, feedback=None, **goal):
+    future = client.send_goal_async(PlaySequence.Goal(**goal), feedback_callback=None if feedback is None
+                                    else lambda message: feedback.append(message.feedback))
+    assert ros.spin_until(future.done, timeout=30), "the goal was not answered"
+    handle = future.result()
+    assert handle.accepted  # every goal is: a bad one is aborted with its reason
+    return handle
+
+
+def _result(ros, handle, timeout=30.0):
+    future = handle.get_result_async()
+    assert ros.spin_until(future.done, timeout=timeout), "no result"
+    return future.result()
+
+
+def _listen(ros, name="listener"):
+    received: list[PoseTarget] = []
+    ros.node(name).create_subscription(PoseTarget, topics.POSE_TARGET, received.append, qos.COMMANDS)
+    return received
+
+
+def test_play_sequence_goal_plays_to_completion_with_feedback(ros, tmp_path):
+    proc = ros.start("pose_sequencer_node")
+    received = _listen(ros)
+    node = ros.node("player")
+    client = _action_client(ros, node)
+    feedback: list = []
+    steps = [{"index": 1, "hold": 0.3}, {"index": 0, "hold": 0.3}, {"target": "rest", "hold": 0.2}]
+    handle = _send(ros, client, feedback, sequence=json.dumps({"steps": steps}))
+    result = _result(ros, handle)
+    assert result.status == GoalStatus.STATUS_SUCCEEDED, (result.result.message, ros.log_of(proc))
+    assert result.result.outcome == PlaySequence.Result.COMPLETED
+    assert result.result.steps_published == 3 and result.result.message == "completed: 3 target(s) published"
+    assert ros.spin_until(lambda: len(received) >= 3, timeout=10), ros.log_of(proc)
+    assert [(m.step, m.index) for m in received] == [(0, 1), (1, 0), (2, -1)]
+
+    assert feedback, "no feedback"
+    sequence_id = received[0].sequence_id
+    assert all(f.sequence_id == sequence_id and f.step_count == 3 for f in feedback)
+    assert [f.step for f in feedback] == sorted(f.step for f in feedback)
+    played = [f for f in feedback if f.step >= 0]
+    assert played and all(f.target_index == (1, 0, -1)[f.step] for f in played)
+    assert all(f.target_name == "rest" for f in played if f.step == 2)
+    assert all(f.state == "playing" for f in played)
+    assert all(0.0 <= f.time_left <= 0.8 + 1e-6 for f in feedback)
+    assert feedback[-1].time_left < feedback[0].time_left
+
+    # A sequence file plays the same way.
+    path = tmp_path / "seq.yaml"
+    path.write_text("steps:\n  - {index: 0, hold: 0.05}\n")
+    result = _result(ros, _send(ros, client, sequence_file=str(path)))
+    assert result.status == GoalStatus.STATUS_SUCCEEDED, result.result.message
+    assert ros.spin_until(lambda: len(received) >= 4, timeout=10)
+    assert received[3].index == 0 and received[3].sequence_id == sequence_id + 1
+    assert ros.stop(proc) == 0
+    assert "Traceback" not in ros.log_of(proc)
+
+
+def test_play_sequence_cancel_stops_before_it_is_acknowledged(ros):
+    proc = ros.start("pose_sequencer_node")
+    received = _listen(ros)
+    node = ros.node("player")
+    client = _action_client(ros, node)
+    steps = [{"index": k % 2, "hold": 0.1} for k in range(30)]
+    handle = _send(ros, client, sequence=json.dumps({"steps": steps}))
+    assert ros.spin_until(lambda: len(received) >= 2, timeout=15), ros.log_of(proc)
+    cancel = handle.cancel_goal_async()
+    assert ros.spin_until(cancel.done, timeout=10)
+    acknowledged = time.time()  # the node's clock is the wall clock here
+    assert len(cancel.result().goals_canceling) == 1
+    result = _result(ros, handle)
+    assert result.status == GoalStatus.STATUS_CANCELED, result.result.message
+    assert result.result.outcome == PlaySequence.Result.CANCELLED
+    ros.spin_until(lambda: False, timeout=1.0)  # ten holds: a sequence still playing would show
+    assert len(received) < len(steps)
+    # Targets stamped before the cancel was acknowledged may still be on the way; none after it.
+    assert all(_stamp(m) <= acknowledged for m in received), [_stamp(m) - acknowledged for m in received]
+    assert result.result.steps_published == len(received)
+    assert ros.stop(proc) == 0
+
+
+def _expected_reason(text: str, target_names=None) -> str:
+    with pytest.raises(InputError) as caught:
+        sequence, _ = parse_sequence_text(text, "goal.sequence")
+        if target_names is not None:
+            try:
+                sequence.resolved(target_names)
+            except InputError as exc:
+                raise InputError(f"goal.sequence: {exc}") from None
+    return str(caught.value)
+
+
+def test_bad_goals_fail_with_the_parsers_reason_and_leave_the_playing_goal_alone(ros, tmp_path):
+    proc = ros.start("pose_sequencer_node")
+    node = ros.node("player")
+    design_pub = node.create_publisher(Design, topics.DESIGN, qos.LATCHED)
+    design_pub.publish(Design(chamber_names=["c"], target_names=["stretch", "bend"], pressures=[1.0, 2.0]))
+    received = _listen(ros)
+    client = _action_client(ros, node)
+    assert ros.spin_until(lambda: design_pub.get_subscription_count() > 0, timeout=15)
+    ros.spin_until(lambda: False, timeout=0.5)  # let the latched design arrive first
+
+    feedback: list = []
+    looping = _send(ros, client, feedback, sequence=json.dumps(
+        {"loop": True, "steps": [{"target": "bend", "hold": 0.05}]}))
+    assert ros.spin_until(lambda: len(received) >= 2, timeout=15), ros.log_of(proc)
+    first_id = received[0].sequence_id
+    assert (received[0].index, received[0].target_name) == (1, "bend")
+
+    missing = tmp_path / "missing.yaml"
+    with pytest.raises(InputError) as caught:
+        load_sequence(missing)
+    one_of = "goal: give exactly one of sequence (YAML or JSON text) and sequence_file (a path); "
+    bad = {
+        "both empty": ({}, one_of + "both are empty"),
+        "both set": ({"sequence": "steps: [{index: 0}]", "sequence_file": str(missing)}, one_of + "both are set"),
+        "not yaml": ({"sequence": "steps: [{index: 0"}, _expected_reason("steps: [{index: 0")),
+        "unknown target": ({"sequence": "steps: [{target: twist}]"},
+                           _expected_reason("steps: [{target: twist}]", ["stretch", "bend"])),
+        "missing file": ({"sequence_file": str(missing)}, str(caught.value)),
+    }
+    assert "neither JSON nor YAML" in bad["not yaml"][1]
+    assert "target 'twist' is not one of stretch, bend" in bad["unknown target"][1]
+    for what, (goal, reason) in bad.items():
+        result = _result(ros, _send(ros, client, **goal))
+        assert result.status == GoalStatus.STATUS_ABORTED, what
+        assert result.result.outcome == PlaySequence.Result.FAILED, what
+        assert result.result.message == reason, what
+    # The looping goal went on through all of that: still playing, still giving feedback.
+    count, feedback_count = len(received), len(feedback)
+    assert ros.spin_until(lambda: len(received) >= count + 2 and len(feedback) >= feedback_count + 2, timeout=10)
+    assert {m.sequence_id for m in received} == {first_id}
+
+    # A good goal preempts it (nav2's action servers do the same).
+    handle = _send(ros, client, sequence=json.dumps({"steps": [{"target": "stretch", "hold": 0.05}]}))
+    preempted = _result(ros, looping)
+    assert preempted.status == GoalStatus.STATUS_ABORTED
+    assert preempted.result.outcome == PlaySequence.Result.PREEMPTED
+    assert preempted.result.message == "preempted by a new goal"
+    assert _result(ros, handle).status == GoalStatus.STATUS_SUCCEEDED
+    assert ros.spin_until(lambda: received[-1].sequence_id != first_id, timeout=10)
+    ids = [m.sequence_id for m in received]
+    assert ids == sorted(ids) and (received[-1].index, received[-1].target_name) == (0, "stretch")
+    assert any(f.step >= 0 and f.target_name == "bend" and f.state == "playing" for f in feedback)
+
+    # A goal still looping when the node is stopped does not hold up its exit.
+    looping = _send(ros, client, sequence=json.dumps({"loop": True, "steps": [{"index": 0, "hold": 0.05}]}))
+    count = len(received)
+    assert ros.spin_until(lambda: len(received) > count, timeout=10)
+    assert ros.stop(proc) == 0
     assert "Traceback" not in ros.log_of(proc)

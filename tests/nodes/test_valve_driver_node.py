@@ -3,21 +3,41 @@
 from __future__ import annotations
 
 import json
+import os
+import select
+import threading
+import time
 
+import pytest
 import yaml
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lifecycle_msgs.msg import Transition
-from lifecycle_msgs.srv import ChangeState
+from lifecycle_msgs.srv import ChangeState, GetState
+from pneu_msgs.msg import (
+    ChamberPressures,
+    Design,
+    LinkStatus,
+    PoseTarget,
+    ValveCommand,
+    ValveState,
+)
+from pneu_msgs.msg import VolumeCurve as VolumeCurveMsg
+from pneu_msgs.srv import GetVolumeCurves
+from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from pneu_msgs.msg import ChamberPressures, Design, PoseTarget, ValveCommand, ValveState
-from pneu_msgs.msg import VolumeCurve as VolumeCurveMsg
-from pneu_msgs.srv import GetVolumeCurves
+from pneu_ros.actuate.emulator import DeviceEmulator
+from pneu_ros.actuate.hardware import SensorParams
 from pneu_ros.actuate.model import synthetic_volume_curve
-from pneu_ros.actuate.protocol import Limits
+from pneu_ros.actuate.protocol import FrameError, Limits, MessageType, decode_frame
 from pneu_ros.config import config_dir
 from pneu_ros.nodes import qos, topics
-from pneu_ros.nodes.valve_driver_node import effective_limits
+from pneu_ros.nodes.valve_driver_node import (
+    diagnostic_summary,
+    effective_limits,
+    sensed_pressure_topics,
+)
 
 
 def write_curves(path, n_chambers, names=None):
@@ -134,11 +154,11 @@ def test_bad_port_fails_configure_with_one_line(ros):
 
 def test_a_heartbeat_period_the_watchdog_would_trip_on_fails_configure(ros):
     proc = ros.start("valve_driver_node", parameters={"port": "emulator://", "autostart": True,
-                                                      "heartbeat_timeout_ms": 300, "heartbeat_period": 0.25})
+                                                      "heartbeat_timeout_ms": 200, "heartbeat_period": 0.1})
     assert proc.wait(20) == 2
     log = ros.log_of(proc)
     assert "Traceback" not in log
-    assert "heartbeat_period: 0.25 s is more than a third of the device's heartbeat_ms 300" in log
+    assert "heartbeat_period: 0.1 s is more than a third of the device's heartbeat_ms 200" in log
 
 
 # The suite's fast subset of the soak. At 10,000 steps it failed two fresh-clone runs on a busy
@@ -308,3 +328,323 @@ def test_estop_without_a_link_reports_failure(ros):
     answer = ros.call(node.create_client(Trigger, "/valve_driver_node/estop"), Trigger.Request())
     assert not answer.success and "not configured" in answer.message, answer.message
     assert ros.stop(proc) == 0
+
+
+# ------------------------------------------------------------------ issue 19.5 and 19.3: on_error,
+# diagnostics in every state, sensed pressures as sensor_msgs/FluidPressure
+
+class PtyBoard:
+    """The device emulator behind a pseudo-terminal on the wall clock: a board the node opens by
+    its path, as it would a real one. Records the type of every frame it receives (and whether it
+    answered it); ``drop[type] = n`` loses the next n frames of that type, ``mute`` every frame
+    (a lost link)."""
+
+    def __init__(self, emulator: DeviceEmulator) -> None:
+        self.master, self._slave = os.openpty()
+        self.path = os.ttyname(self._slave)
+        self.emulator = emulator
+        self.received: list[tuple[float, int, bool]] = []  # (time.monotonic(), type, answered)
+        self.drop: dict[int, int] = {}
+        self.mute = False
+        self._t0 = time.monotonic()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _now_us(self) -> int:
+        return int((time.monotonic() - self._t0) * 1e6)
+
+    def _run(self) -> None:
+        pending = b""
+        while not self._stop.is_set():
+            ready, _, _ = select.select([self.master], [], [], 0.01)
+            if not ready:
+                self.emulator.advance(self._now_us())
+                continue
+            try:
+                pending += os.read(self.master, 4096)
+            except OSError:
+                continue  # no process has the port open at the moment
+            while b"\x00" in pending:
+                frame, pending = pending.split(b"\x00", 1)
+                try:
+                    kind = decode_frame(frame).type
+                except FrameError:
+                    kind = -1
+                lost = self.mute or self.drop.get(kind, 0) > 0
+                if not self.mute and lost:
+                    self.drop[kind] -= 1
+                self.received.append((time.monotonic(), kind, not lost))
+                if not lost:
+                    os.write(self.master, self.emulator.feed(frame + b"\x00", self._now_us()))
+
+    def answered(self, kind: int) -> list[float]:
+        return [t for t, k, ok in self.received if k == kind and ok]
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join()
+        os.close(self.master)
+        os.close(self._slave)
+
+
+@pytest.fixture
+def boards():
+    """Makes PtyBoards, closed after the test (which stops its node processes first)."""
+    made: list[PtyBoard] = []
+
+    def make(**emulator_args) -> PtyBoard:
+        made.append(PtyBoard(DeviceEmulator(**emulator_args)))
+        return made[-1]
+
+    yield make
+    for board in made:
+        board.close()
+
+
+COMPONENT = "valve_driver_node: valve array"
+
+
+def diagnostics_of(node, statuses: list[DiagnosticStatus]) -> None:
+    """Collect the valve driver's statuses from /diagnostics into ``statuses``."""
+    node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
+                             lambda array: statuses.extend(s for s in array.status if s.name == COMPONENT), qos.STATE)
+
+
+def values_of(status: DiagnosticStatus) -> dict[str, str]:
+    return {kv.key: kv.value for kv in status.values}
+
+
+def lifecycle_state(ros, node, timeout: float = 20.0) -> str:
+    client = node.create_client(GetState, "/valve_driver_node/get_state")
+    return ros.call(client, GetState.Request(), timeout=timeout).current_state.label
+
+
+def change_state(ros, node, transition: int) -> bool:
+    client = node.create_client(ChangeState, "/valve_driver_node/change_state")
+    return ros.call(client, ChangeState.Request(transition=Transition(id=transition)), timeout=60.0).success
+
+
+def test_diagnostic_summary_puts_the_most_severe_condition_first():
+    ok, warn, error = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+    assert diagnostic_summary("unconfigured", linked=False) == (error, "unconfigured: no link to the valve array")
+    assert diagnostic_summary("unconfigured", linked=False, last_error="configure raised: x; vent failed: y",
+                              vent_error="vent failed: y") == (
+        error, "unconfigured: no link to the valve array; configure raised: x; vent failed: y")
+    assert diagnostic_summary("inactive", linked=True, vent_error="vent failed: z", estopped=True) == (
+        error, "vent failed: z; STATUS polls stopped so that the device's heartbeat watchdog vents")
+    assert diagnostic_summary("active", linked=True, link_state=LinkStatus.DISCONNECTED, link_error="no answer",
+                              estopped=True) == (error, "link lost: no answer")
+    assert diagnostic_summary("active", linked=True, link_state=LinkStatus.FAULT, fault_flags=2)[0] == error
+    assert diagnostic_summary("inactive", linked=True, link_state=LinkStatus.CONNECTED, estopped=True,
+                              implausible_sensors=["c (0 counts)"])[0] == warn
+    level, message = diagnostic_summary("active", linked=True, link_state=LinkStatus.CONNECTED,
+                                        implausible_sensors=["c (0 counts)"])
+    assert level == warn and "c (0 counts)" in message
+    assert diagnostic_summary("active", linked=True, link_state=LinkStatus.CONNECTED) == (ok, "connected, active")
+
+
+def test_sensed_pressure_topics_are_named_after_the_chambers():
+    prefix = topics.SENSED_PRESSURE
+    assert sensed_pressure_topics(["chamber_0", "left"]) == [f"{prefix}/chamber_0", f"{prefix}/left"]
+    # not ROS names: by index
+    assert sensed_pressure_topics(["left arm", "2nd", "a__b", "ok"]) == [
+        f"{prefix}/chamber_0", f"{prefix}/chamber_1", f"{prefix}/chamber_2", f"{prefix}/ok"]
+    # a fallback that would collide with another chamber's name: every chamber by index
+    assert sensed_pressure_topics(["chamber_1", "bad name"]) == [f"{prefix}/chamber_0", f"{prefix}/chamber_1"]
+
+
+def test_diagnostics_keep_arriving_in_every_state_and_say_estop(ros):
+    proc = ros.start("valve_driver_node", parameters={"port": "emulator://", "status_period": 0.1})
+    node = ros.node("diagnostics_test")
+    statuses: list[DiagnosticStatus] = []
+    diagnostics_of(node, statuses)
+    # Unconfigured: ERROR, at the status period, not silence.
+    assert ros.spin_until(lambda: len(statuses) >= 3, timeout=60), ros.log_of(proc)
+    for status in statuses[:3]:
+        assert status.level == DiagnosticStatus.ERROR, status
+        assert status.message == "unconfigured: no link to the valve array", status.message
+        assert status.hardware_id == "emulator://"
+        assert values_of(status)["lifecycle_state"] == "unconfigured"
+    assert change_state(ros, node, Transition.TRANSITION_CONFIGURE), ros.log_of(proc)
+    assert ros.spin_until(lambda: statuses[-1].message == "connected, inactive", timeout=30), statuses[-1]
+    assert statuses[-1].level == DiagnosticStatus.OK and values_of(statuses[-1])["link_state"] == "connected"
+    assert change_state(ros, node, Transition.TRANSITION_ACTIVATE)
+    assert ros.spin_until(lambda: statuses[-1].message == "connected, active", timeout=30), statuses[-1]
+    assert ros.call(node.create_client(Trigger, "/valve_driver_node/estop"), Trigger.Request()).success
+    assert ros.spin_until(lambda: statuses[-1].message.startswith("e-stopped"), timeout=30), statuses[-1]
+    assert statuses[-1].level == DiagnosticStatus.WARN and values_of(statuses[-1])["lifecycle_state"] == "inactive"
+    n = len(statuses)
+    assert ros.spin_until(lambda: len(statuses) >= n + 2, timeout=30)  # and they keep coming
+    assert all(s.message.startswith("e-stopped") for s in statuses[n:])
+    assert change_state(ros, node, Transition.TRANSITION_ACTIVATE)
+    assert ros.spin_until(lambda: statuses[-1].message == "connected, active", timeout=30), statuses[-1]
+    assert ros.stop(proc) == 0
+    assert "Traceback" not in ros.log_of(proc)
+
+
+def test_a_lost_link_is_an_error_on_diagnostics(ros, boards):
+    board = boards()
+    proc = ros.start("valve_driver_node", parameters={"port": board.path, "autostart": True, "status_period": 0.1,
+                                                      "link_timeout": 0.2, "retries": 1})
+    node = ros.node("link_test")
+    statuses: list[DiagnosticStatus] = []
+    diagnostics_of(node, statuses)
+    assert ros.spin_until(lambda: statuses and statuses[-1].message == "connected, active", timeout=60), \
+        ros.log_of(proc)
+    assert statuses[-1].hardware_id == board.path
+    board.mute = True  # the board stops answering: a cable pulled
+    assert ros.spin_until(lambda: statuses[-1].message.startswith("link lost"), timeout=30), \
+        (statuses[-1], ros.log_of(proc))
+    lost = statuses[-1]
+    assert lost.level == DiagnosticStatus.ERROR and "no answer to STATUS" in lost.message, lost.message
+    assert values_of(lost)["link_state"] == "disconnected"
+    n = len(statuses)
+    assert ros.spin_until(lambda: len(statuses) >= n + 2, timeout=30)  # still publishing while the link is down
+    assert all(s.level == DiagnosticStatus.ERROR for s in statuses[n:])
+    ros.stop(proc)
+
+
+def test_a_vent_the_board_does_not_confirm_in_configure_reaches_on_error(ros, boards):
+    board = boards()
+    board.drop[MessageType.VENT] = 2  # configure's VENT and its one retransmission are lost
+    proc = ros.start("valve_driver_node", parameters={"port": board.path, "status_period": 0.1,
+                                                      "link_timeout": 0.5, "retries": 1})
+    node = ros.node("on_error_test")
+    statuses: list[DiagnosticStatus] = []
+    diagnostics_of(node, statuses)
+    assert not change_state(ros, node, Transition.TRANSITION_CONFIGURE)
+    assert lifecycle_state(ros, node) == "unconfigured"
+    log = ros.log_of(proc)
+    assert "configure: the board answered HELLO but did not confirm the vent" in log, log
+    assert "error: vented all chambers" in log, log
+    assert "on_error: configure raised: the board answered HELLO but did not confirm the vent" in log, log
+    assert "vented all chambers; port closed; unconfigured" in log, log
+    assert "Traceback" not in log  # a PneuError: reported in one line
+    # on_error's VENT got through (the two configure sent were lost), then the port went quiet:
+    # no STATUS poll and no heartbeat from a closed port.
+    received = [k for _t, k, _ok in board.received]
+    assert received[:1] == [MessageType.HELLO], received
+    vents = [ok for _t, k, ok in board.received if k == MessageType.VENT]
+    # (more than one answered if a late answer made the node retransmit, which the board re-ACKs)
+    assert vents[:2] == [False, False] and vents[2:] and all(vents[2:]), board.received
+    assert all(ch.exhaust.open and not ch.inflate.open for ch in board.emulator.chambers)
+    last_frame = board.received[-1][0]
+    ros.spin_until(lambda: False, timeout=1.0)
+    assert board.received[-1][0] == last_frame, board.received[-5:]
+    # Diagnostics report it, and keep arriving.
+    assert ros.spin_until(lambda: len(statuses) >= 2 and "port closed" in statuses[-1].message, timeout=30), statuses
+    report = statuses[-1]
+    assert report.level == DiagnosticStatus.ERROR
+    assert report.message.startswith("unconfigured: no link to the valve array; configure raised: the board "
+                                     "answered HELLO but did not confirm the vent"), report.message
+    assert "vented all chambers; port closed" in values_of(report)["last_error"]
+    # From unconfigured, configure may be tried again: the board answers now.
+    assert change_state(ros, node, Transition.TRANSITION_CONFIGURE), ros.log_of(proc)
+    assert ros.spin_until(lambda: statuses[-1].message == "connected, inactive", timeout=30), statuses[-1]
+    assert values_of(statuses[-1])["last_error"] == "none"
+    assert ros.stop(proc) == 0
+
+
+# A valve driver whose activate (the base class's, which runs last) raises an exception no code
+# path expects, and, with PNEU_TEST_CLOSE_FAILS, whose port then cannot be closed either.
+_BROKEN_DRIVER = """
+import os, sys
+from rclpy.lifecycle import LifecycleNode
+from pneu_ros.actuate.client import ValveArrayClient
+from pneu_ros.nodes import valve_driver_node
+
+def broken_activate(self, state):
+    raise RuntimeError("injected failure in activate")
+
+LifecycleNode.on_activate = broken_activate
+if os.environ.get("PNEU_TEST_CLOSE_FAILS"):
+    close = ValveArrayClient.close
+    def close_once_broken(self):
+        ValveArrayClient.close = close
+        raise OSError("injected failure in close")
+    ValveArrayClient.close = close_once_broken
+sys.exit(valve_driver_node.main())
+"""
+
+
+def test_an_exception_in_activate_reaches_on_error_which_vents_and_closes(ros, boards):
+    board = boards()
+    proc = ros.start("python", "-c", _BROKEN_DRIVER, parameters={"port": board.path, "status_period": 0.1})
+    node = ros.node("activate_error_test")
+    statuses: list[DiagnosticStatus] = []
+    diagnostics_of(node, statuses)
+    assert change_state(ros, node, Transition.TRANSITION_CONFIGURE), ros.log_of(proc)
+    vents_before = len(board.answered(MessageType.VENT))
+    assert not change_state(ros, node, Transition.TRANSITION_ACTIVATE)
+    assert lifecycle_state(ros, node) == "unconfigured"
+    log = ros.log_of(proc)
+    assert "activate: RuntimeError: injected failure in activate" in log and "Traceback" in log, log  # a bug
+    assert "on_error: activate raised: RuntimeError: injected failure in activate; vented all chambers; " \
+           "port closed; unconfigured" in log, log
+    assert len(board.answered(MessageType.VENT)) > vents_before
+    last_frame = board.received[-1][0]
+    ros.spin_until(lambda: False, timeout=1.0)
+    assert board.received[-1][0] == last_frame  # closed: no polls, no heartbeats
+    assert ros.spin_until(lambda: "injected failure in activate" in statuses[-1].message, timeout=30), statuses[-1:]
+    assert statuses[-1].level == DiagnosticStatus.ERROR and statuses[-1].message.startswith("unconfigured")
+    assert ros.stop(proc) == 0
+
+
+def test_on_error_ends_in_finalized_when_the_port_cannot_be_closed(ros):
+    ros.env["PNEU_TEST_CLOSE_FAILS"] = "1"
+    proc = ros.start("python", "-c", _BROKEN_DRIVER, parameters={"port": "emulator://", "status_period": 0.1})
+    node = ros.node("finalized_test")
+    statuses: list[DiagnosticStatus] = []
+    diagnostics_of(node, statuses)
+    assert change_state(ros, node, Transition.TRANSITION_CONFIGURE), ros.log_of(proc)
+    assert not change_state(ros, node, Transition.TRANSITION_ACTIVATE)
+    assert lifecycle_state(ros, node) == "finalized"
+    assert "cleanup failed (OSError: injected failure in close); finalized" in ros.log_of(proc)
+    assert ros.spin_until(lambda: statuses[-1].message.startswith("finalized: no link"), timeout=30), statuses[-1:]
+    assert statuses[-1].level == DiagnosticStatus.ERROR
+    ros.stop(proc)
+
+
+def test_sensed_pressures_are_published_as_absolute_fluid_pressure(ros, boards):
+    # chamber_0 has a sensor reading 300 counts, chamber_1 one that reads 0 counts (a broken
+    # wire), chamber_2 none.
+    counts = {0: 300, 1: 0}
+    board = boards(sensor_mask=0b011, sensor=lambda chamber, _now_us: counts[chamber])
+    atmospheric = 95_000.0  # a lab at about 540 m
+    proc = ros.start("valve_driver_node", parameters={"port": board.path, "autostart": True, "status_period": 0.1,
+                                                      "atmospheric_pressure": atmospheric})
+    node = ros.node("fluid_pressure_test")
+    received: dict[str, list[FluidPressure]] = {name: [] for name in ("chamber_0", "chamber_1", "chamber_2")}
+    for name, messages in received.items():
+        node.create_subscription(FluidPressure, f"{topics.SENSED_PRESSURE}/{name}", messages.append, qos.STATE)
+    statuses: list[DiagnosticStatus] = []
+    diagnostics_of(node, statuses)
+    design_pub = node.create_publisher(Design, topics.DESIGN, qos.LATCHED)
+    design_pub.publish(Design(chamber_names=list(received), target_names=["a"], pressures=[20e3, 0.0, 0.0]))
+    assert ros.spin_until(lambda: len(received["chamber_0"]) >= 3, timeout=60), ros.log_of(proc)
+    gauge = (300 - SensorParams().offset_counts) * SensorParams().pa_per_count  # 24.1 kPa
+    for message in received["chamber_0"]:
+        assert message.fluid_pressure == pytest.approx(atmospheric + gauge, abs=1e-6)
+        assert message.variance == 0.0 and message.header.frame_id == topics.OBJECT_FRAME
+        assert message.header.stamp.sec > 0
+    # Only the chamber with a working sensor has a publisher at all.
+    publishers = {name: node.count_publishers(f"{topics.SENSED_PRESSURE}/{name}") for name in received}
+    assert publishers == {"chamber_0": 1, "chamber_1": 0, "chamber_2": 0}, publishers
+    assert not received["chamber_1"] and not received["chamber_2"]
+    # The broken sensor is a warning on /diagnostics.
+    assert ros.spin_until(lambda: "chamber_1 (0 counts)" in statuses[-1].message, timeout=30), statuses[-1:]
+    assert statuses[-1].level == DiagnosticStatus.WARN
+    # A new reading shows at the next poll.
+    counts[0] = 500
+    assert ros.spin_until(lambda: received["chamber_0"][-1].fluid_pressure > atmospheric + gauge + 1.0, timeout=30)
+    assert received["chamber_0"][-1].fluid_pressure == pytest.approx(
+        atmospheric + (500 - SensorParams().offset_counts) * SensorParams().pa_per_count, abs=1e-6)
+    assert ros.stop(proc) == 0
+
+
+def test_an_atmospheric_pressure_out_of_range_stops_the_node_with_one_line(ros):
+    proc = ros.start("valve_driver_node", parameters={"port": "emulator://", "atmospheric_pressure": 101.325})
+    assert proc.wait(30) == 2
+    log = ros.log_of(proc)
+    assert "Traceback" not in log and "atmospheric_pressure" in log, log
