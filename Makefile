@@ -13,7 +13,7 @@ APT_PACKAGES := cmake libsuitesparse-dev libopenblas0-pthread gcc-avr avr-libc a
                 simavr libsimavr-dev libsimavrparts1
 MSG_SOURCES  := $(shell find msg_defs -type f 2>/dev/null)
 
-.PHONY: help setup demo test bench constraints clean apt firmware
+.PHONY: help setup demo test lint bench constraints clean apt firmware
 
 help:
 	@echo "make demo   design a scene, write printable files, drive the ROS graph and the simulated valve array"
@@ -52,8 +52,13 @@ setup: apt $(STAMPS)/requirements $(STAMPS)/msgs $(STAMPS)/package
 
 # One pytest worker per core (pytest-xdist), whole test files to a worker so that module fixtures
 # are built once; one BLAS thread per worker, or two workers' BLAS threads fight over the cores.
-test: setup
+test: setup lint
 	OPENBLAS_NUM_THREADS=1 $(PY) -m pytest -q -n auto --dist loadfile
+
+# ruff (ruff.toml) and mypy (setup.cfg [mypy]) over the code: a new finding fails `make test`.
+lint: setup
+	$(VENV)/bin/ruff check --quiet .
+	$(VENV)/bin/mypy
 
 demo: setup
 	$(VENV)/bin/pneu demo

@@ -31,8 +31,8 @@ NODES = ("design_node", "simulation_node", "pose_sequencer_node", "valve_driver_
 
 # Not install requirements: the ROS 2 wheels (a ROS install provides them, and pip must not
 # replace them there), the build-time interface generators, the test runner and its helpers,
-# and the benchmark-only peer FEM.
-NOT_INSTALL_REQUIREMENTS = ("ros-", "pytest", "catkin-pkg", "scikit-fem")
+# the linters, and the benchmark-only peer FEM.
+NOT_INSTALL_REQUIREMENTS = ("ros-", "pytest", "catkin-pkg", "scikit-fem", "ruff", "mypy", "types-")
 
 
 def install_requirements() -> list[str]:

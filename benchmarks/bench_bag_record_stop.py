@@ -5,7 +5,8 @@ Each cycle starts ``pneu bag record`` on a topic that a publisher in this proces
 generator, and measures how long it takes to exit. The moments come in three kinds, in turn:
 within 0.5 s of the start (Python still importing), 0.5 to 4 s after it (imports, rclpy.init,
 the node's construction, or the first messages, depending on the load), and 0 to 2 s after the
-recorder logged that it subscribed (recording at full rate). Its bag is then read back with :func:`pneu_ros.bags.read_bag` and ``pneu bag info``; the
+recorder logged that it subscribed (recording at full rate). Its bag is then read back with
+:func:`pneu_ros.bags.read_bag` and ``pneu bag info``; the
 bag must hold as many messages as the recorder reported. A recorder still running
 ``--hang-timeout`` s after the signal is a hang: its threads' Python stacks (faulthandler, on
 SIGABRT) and C stacks (gdb, when installed) go into its log, kept under ``--keep``.
@@ -144,7 +145,8 @@ def main() -> int:
                         help="a recorder still running S s after the signal is a hang (the demo's limit, 30 s)")
     parser.add_argument("--ros-domain", type=int, default=None, help="default: one from the process id")
     parser.add_argument("--inherit-ignored-sigint", action="store_true",
-                        help="start the recorders with SIGINT ignored, as a non-interactive shell starts a background job")
+                        help="start the recorders with SIGINT ignored, as a non-interactive shell starts a "
+                             "background job")
     parser.add_argument("--keep", type=Path, default=None, help="keep the logs and bags here")
     args = parser.parse_args()
 
@@ -223,8 +225,10 @@ def main() -> int:
         print(f"\nlogs and bags in {work}")
     # A signal before `pneu bag record` set up its handlers (Python still importing) stops it with
     # KeyboardInterrupt and no bag; anything else must end in exit 0 with a complete bag.
-    return 0 if all(not r["hung"] and (r["code"] == 0 and r["bag"] == "complete" or r["code"] != 0 and r["bag"] == "none")
-                    for r in rows) else 1
+    all_ended_as_expected = all(not r["hung"] and (r["code"] == 0 and r["bag"] == "complete"
+                                                   or r["code"] != 0 and r["bag"] == "none")
+                                for r in rows)
+    return 0 if all_ended_as_expected else 1
 
 
 if __name__ == "__main__":

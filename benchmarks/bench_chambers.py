@@ -66,7 +66,8 @@ def main() -> None:
         cpu = _cpu_seconds() - cpu_start
         expected = PAPER_CHAMBERS[name] or "refused"
         cells = [f"{timings[s]:.2f}" if s in timings else "-" for s in STAGES]
-        print(f"| {name} | {len(scene.rest_vertices)} ({PAPER_BOUNDARY_VERTICES[name]}) | {n_vert} ({PAPER_VERTICES[name]}) | "
+        print(f"| {name} | {len(scene.rest_vertices)} ({PAPER_BOUNDARY_VERTICES[name]}) | "
+              f"{n_vert} ({PAPER_VERTICES[name]}) | "
               f"{n_tet} ({PAPER_TETS[name]}) | {len(scene.targets)} | {chambers} ({expected}) | {wall} | "
               + " | ".join(cells) + f" | {total:.1f} | {cpu:.1f} | {'yes' if total <= TARGET_SECONDS else 'NO'} |",
               flush=True)

@@ -186,7 +186,8 @@ def machine() -> str:
     blas = "openblas-pthread" if "openblas" in subprocess.run(
         ["bash", "-c", "readlink -f /etc/alternatives/libblas.so.3-x86_64-linux-gnu"],
         capture_output=True, text=True).stdout else "reference BLAS"
-    return f"{os.cpu_count()} cores, {model}, Python {platform.python_version()}, sparse solver {backend_name()} ({blas})"
+    return (f"{os.cpu_count()} cores, {model}, Python {platform.python_version()}, "
+            f"sparse solver {backend_name()} ({blas})")
 
 
 def sphere_accuracy(subdivisions: int = 4, max_volume: float | None = 3.5e-8,

@@ -35,7 +35,8 @@ def _row(label: str, t_layout: float, t_frame: float, t_mesh: float, frame, desi
             f"{m['mean_angle_deg_all_quad_edges']:6.1f} {100 * m['length_share_within_tolerance_all_quad_edges']:7.1f} "
             f"{t['vert']:6d} {t['tet']:6d} {t['bvert']:6d} {t['chamber']:3d} {t['var_mat']:5d} "
             f"{q['min_dihedral_deg']:6.1f} {q['dihedral_p1_deg']:5.1f} {q['radius_edge_ratio_max']:6.1f} "
-            f"{q['radius_edge_ratio_p99']:5.2f} {w.get('mean_m', float('nan')) / r:5.2f} {w.get('std_m', float('nan')) / r:6.2f}")
+            f"{q['radius_edge_ratio_p99']:5.2f} {w.get('mean_m', float('nan')) / r:5.2f} "
+            f"{w.get('std_m', float('nan')) / r:6.2f}")
 
 
 def _layout(name: str, coarse: bool):  # type: ignore[no-untyped-def]

@@ -38,7 +38,8 @@ def main() -> int:
     args = parser.parse_args()
     if args.steps < 2 or not 0.0 < args.hold <= 10.0:
         parser.error("--steps must be >= 2 and --hold in (0, 10] s")
-    domain = args.ros_domain if args.ros_domain is not None else MIN_DOMAIN + os.getpid() % (MAX_DOMAIN - MIN_DOMAIN + 1)
+    domain = (args.ros_domain if args.ros_domain is not None
+              else MIN_DOMAIN + os.getpid() % (MAX_DOMAIN - MIN_DOMAIN + 1))
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="pneu-soak-"))
     from pneu_ros.actuate.simulator import build_firmware
 

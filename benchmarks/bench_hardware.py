@@ -78,7 +78,8 @@ def firmware_rows() -> list[tuple[str, str, str]]:
             while got < i + 100:
                 got += len(client.transport.unsolicited(timeout=1.0))
         rows.append(("frame throughput in bursts (sim / wall)", "-",
-                     f"{len(frames) / ((sim.sim_time_ms() - s0) / 1e3):.0f} / {len(frames) / (time.perf_counter() - t0):.0f} frames/s"))
+                     f"{len(frames) / ((sim.sim_time_ms() - s0) / 1e3):.0f} / "
+                     f"{len(frames) / (time.perf_counter() - t0):.0f} frames/s"))
     finally:
         client.close()
         sim.cleanup()

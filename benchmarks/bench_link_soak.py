@@ -130,8 +130,9 @@ def soak(seconds: float, load: int, heartbeat_s: float, heartbeat_ms: int) -> li
     load_procs: list[multiprocessing.Process] = []
     try:
         sim.wait_sim_time(50.0)  # the sketch has enabled its UART
-        firmware = Link("firmware in simavr", ValveArrayClient(
-            SerialTransport(sim.pty_path, timeout=hardware.serial.timeout_s, retries=hardware.serial.retries), limits=limits))
+        firmware_transport = SerialTransport(sim.pty_path, timeout=hardware.serial.timeout_s,
+                                             retries=hardware.serial.retries)
+        firmware = Link("firmware in simavr", ValveArrayClient(firmware_transport, limits=limits))
         emulated = Link("emulator, wall clock", ValveArrayClient(EmulatorTransport(emulator), limits=limits))
         links = (firmware, emulated)
         for link in links:
@@ -169,7 +170,8 @@ def soak(seconds: float, load: int, heartbeat_s: float, heartbeat_ms: int) -> li
                              f"{load_end[0]:.2f} at the end ({os.cpu_count()} cores)", ""))
     rows.append(("heartbeat period / watchdog timeout", f"{heartbeat_s * 1000:.0f} ms / {heartbeat_ms} ms", ""))
     columns = []
-    for link, rx, pins in ((emulated, emulator_rx, emulator.pin_log[pins_start:]), (firmware, firmware_rx, firmware_pins)):
+    for link, rx, pins in ((emulated, emulator_rx, emulator.pin_log[pins_start:]),
+                           (firmware, firmware_rx, firmware_pins)):
         gaps = np.diff(rx)
         columns.append((
             f"{len(rx)} ({link.pulses} PULSE)",

@@ -54,7 +54,7 @@ def main() -> None:
     for directory in args.designs:
         bundle = load_design_bundle(directory)
         faces = bundle.outer_faces
-        for name, pressures, target in zip(bundle.target_names, bundle.pressures, bundle.targets):
+        for name, pressures, target in zip(bundle.target_names, bundle.pressures, bundle.targets, strict=True):
             start = time.perf_counter()
             ours, _, ok_ours = simulate_bundle(bundle, pressures)
             middle = time.perf_counter()

@@ -88,6 +88,16 @@ def recover_directory(path: str | os.PathLike[str]) -> None:
                 shutil.rmtree(entry, ignore_errors=True)
 
 
+def recover_before_reading(path: str | os.PathLike[str]) -> None:
+    """:func:`recover_directory` for a reader: a result left in ``.NAME.old`` by a writer killed
+    between its renames is moved back, so that it can be read. Where the parent cannot be
+    written (a read-only copy) nothing is repaired and the reader sees what is there."""
+    try:
+        recover_directory(path)
+    except OSError:
+        pass
+
+
 def check_creatable(path: str | os.PathLike[str], option: str = "-o") -> None:
     """Refuse, before any work, an output ``path`` that cannot be created or replaced: its nearest
     existing ancestor must be a writable directory. InputError names ``option`` and the path."""

@@ -17,9 +17,10 @@ import shutil
 import sys
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 from rosbags.highlevel import AnyReader, AnyReaderError
-from rosbags.interfaces import ConnectionExtRosbag2, Qos
+from rosbags.interfaces import Connection, ConnectionExtRosbag2, Qos
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
@@ -90,7 +91,7 @@ class BagWriter:
         except (WriterError, OSError) as exc:
             shutil.rmtree(self._staging_root, ignore_errors=True)
             raise InputError(f"{self.path}: cannot write a bag there ({exc})") from None
-        self._connections: dict[str, object] = {}
+        self._connections: dict[str, Connection] = {}
         self.count = 0
 
     def check_type(self, msgtype: str) -> None:
@@ -145,7 +146,9 @@ def read_bag(path: str | os.PathLike[str], topics: Sequence[str] | None = None) 
         raise InputError(f"{bag}: cannot read the bag ({exc})") from None
 
 
-def deserialize(message: BagMessage, typestore: Typestore | None = None) -> object:
-    """Decode a message into rosbags' dataclass form (for tests and inspection)."""
+def deserialize(message: BagMessage, typestore: Typestore | None = None) -> Any:
+    """Decode a message into rosbags' dataclass form (for tests and inspection).
+
+    Any: the class is the typestore's, made at run time for ``message.msgtype``."""
     store = typestore or project_typestore()
     return store.deserialize_cdr(message.data, message.msgtype)

@@ -45,7 +45,7 @@ FIXTURE_SUPPLY_PRESSURE = 50e3  # Pa gauge
 def curves_document() -> dict:
     curves = [synthetic_volume_curve(rest_volume=v0, inflated_volume=v1) for v0, v1 in ((18e-6, 40e-6), (22e-6, 47e-6))]
     return {"curves": [{"chamber": name, "pressures": c.pressures.tolist(), "volumes": c.volumes.tolist()}
-                       for name, c in zip(CHAMBERS, curves)]}
+                       for name, c in zip(CHAMBERS, curves, strict=True)]}
 
 
 def main(out: Path) -> None:

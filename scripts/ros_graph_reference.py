@@ -15,7 +15,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pneu_ros.nodes.reference import generated_files
+# After the sys.path line above, so that the checkout's package is the one imported.
+from pneu_ros.nodes.reference import generated_files  # noqa: E402
 
 
 def main(argv: list[str]) -> int:

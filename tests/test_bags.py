@@ -53,9 +53,10 @@ def test_offered_qos_profiles_are_stored_and_read_back(tmp_path, storage):
     bag = tmp_path / "bag"
     writer = BagWriter(bag, storage)
     for topic, profile in (("/pneu/design_like", latched), ("/pneu/commands_like", commands)):
-        writer.write(topic, "std_msgs/msg/String", 1000, typestore.serialize_cdr(String(data=topic), "std_msgs/msg/String"),
-                     [profile])
-    writer.write("/pneu/no_qos", "std_msgs/msg/String", 1001, typestore.serialize_cdr(String(data="x"), "std_msgs/msg/String"))
+        payload = typestore.serialize_cdr(String(data=topic), "std_msgs/msg/String")
+        writer.write(topic, "std_msgs/msg/String", 1000, payload, [profile])
+    payload = typestore.serialize_cdr(String(data="x"), "std_msgs/msg/String")
+    writer.write("/pneu/no_qos", "std_msgs/msg/String", 1001, payload)
     writer.close()
     offered = {m.topic: m.qos for m in read_bag(bag)}
     assert offered["/pneu/design_like"] == (latched,)

@@ -96,7 +96,8 @@ def test_overrides_and_yaml_errors(tmp_path):
         apply_overrides(data, ["frame.edge_length=6mm"])
     with pytest.raises(InputError, match="is true or false"):
         apply_overrides({"fabricate": {"simulate": True}}, ["fabricate.simulate=1"])
-    assert apply_overrides({"fabricate": {"simulate": True}}, ["fabricate.simulate=false"])["fabricate"]["simulate"] is False
+    overridden = apply_overrides({"fabricate": {"simulate": True}}, ["fabricate.simulate=false"])
+    assert overridden["fabricate"]["simulate"] is False
     bad = tmp_path / "bad.yaml"
     bad.write_text("a: [1, 2\n")
     with pytest.raises(InputError, match="bad.yaml: not valid YAML"):
@@ -182,7 +183,14 @@ def test_install_requires_covers_every_third_party_import() -> None:
            "rosidl_runtime_py", "rcl_interfaces", "visualization_msgs", "sensor_msgs", "rosgraph_msgs"}
     modules = set()
     for path in (root / "pneu_ros").rglob("*.py"):
-        for node in ast.walk(ast.parse(path.read_text())):
+        tree = ast.parse(path.read_text())
+        # Imports under `if TYPE_CHECKING:` are for the type checker only (typeshed, stubs): not run.
+        type_checking_only = {id(inner) for node in ast.walk(tree) if isinstance(node, ast.If)
+                              and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING"
+                              for statement in node.body for inner in ast.walk(statement)}
+        for node in ast.walk(tree):
+            if id(node) in type_checking_only:
+                continue
             if isinstance(node, ast.Import):
                 modules |= {alias.name.split(".")[0] for alias in node.names}
             elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:

@@ -28,7 +28,8 @@ def test_launch_file_starts_every_node_with_the_graph_parameters() -> None:
         executables[keywords["executable"].value] = call
         assert keywords["package"].value == "pneu_ros"
     assert sorted(executables) == sorted(NODES)
-    assert getattr(executables["valve_driver_node"].func, "id") == "LifecycleNode"
+    valve_driver_callee = executables["valve_driver_node"].func
+    assert isinstance(valve_driver_callee, ast.Name) and valve_driver_callee.id == "LifecycleNode"
     declared = parameter_sections(load_yaml(config_path("graph.yaml")), config_path("graph.yaml"))
     for name, call in executables.items():
         parameters = {k.arg: k.value for k in call.keywords}["parameters"]

@@ -53,7 +53,8 @@ class CorpusShape:
             return path
 
         rest = obj(directory / "rest.obj", self.rest)
-        targets = [obj(directory / f"target_{name}.obj", t) for name, t in zip(self.target_names, self.targets)]
+        targets = [obj(directory / f"target_{name}.obj", t)
+                   for name, t in zip(self.target_names, self.targets, strict=True)]
         return rest, targets
 
 
@@ -176,7 +177,8 @@ def _belly_bulge(field: Field, vertices: NDArray[np.float64], amplitude: float =
 def figure(spacing: float = 1.5) -> CorpusShape:
     field = _figure_field()
     v, f = _contour(field, spacing, raw=True)
-    return CorpusShape("figure", "organic body with limbs; collapsed triangles", v, f, (_belly_bulge(field, v),), ("belly",))
+    return CorpusShape("figure", "organic body with limbs; collapsed triangles", v, f, (_belly_bulge(field, v),),
+                       ("belly",))
 
 
 def dense_figure() -> CorpusShape:

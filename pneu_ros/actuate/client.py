@@ -167,7 +167,9 @@ class ValveArrayClient:
         """``answer`` if it acknowledges ``msg_type``; CommandRefused for a NACK, else HardwareError."""
         name = what or MessageType(msg_type).name
         if answer.type == MessageType.NACK:
-            raise CommandRefused(name, answer.body[0] if answer.body else 0, answer.body[1] if len(answer.body) > 1 else 0)
+            reason = answer.body[0] if answer.body else 0
+            detail = answer.body[1] if len(answer.body) > 1 else 0
+            raise CommandRefused(name, reason, detail)
         if not answer.body or answer.body[0] != msg_type:
             raise HardwareError(f"{name}: answer acknowledges type {answer.body[:1].hex() or 'none'}, not {msg_type}")
         return answer

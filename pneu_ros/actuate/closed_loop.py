@@ -41,10 +41,6 @@ class HysteresisController:
                 self.mode = "exhaust"
         return self.mode
 
-    @property
-    def settled(self) -> bool:
-        return self.mode == "hold"
-
 
 def read_sensor(client: ValveArrayClient, chamber: int, sensor: SensorParams) -> float:
     """The chamber's pressure (Pa gauge) from a STATUS request; HardwareError without a sensor,

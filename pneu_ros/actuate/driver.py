@@ -72,7 +72,8 @@ class PressureTable:
         object.__setattr__(self, "pressures", np.maximum(p, 0.0))
 
     @classmethod
-    def from_flat(cls, chamber_names: Sequence[str], target_names: Sequence[str], flat: Sequence[float]) -> PressureTable:
+    def from_flat(cls, chamber_names: Sequence[str], target_names: Sequence[str],
+                  flat: Sequence[float]) -> PressureTable:
         if len(flat) != len(chamber_names) * len(target_names):
             raise InputError(f"design pressures: {len(flat)} values for {len(target_names)} target(s) x "
                              f"{len(chamber_names)} chamber(s)")
@@ -94,7 +95,8 @@ def load_volume_curves(path: str | os.PathLike[str],
                        with_names: Literal[True]) -> tuple[list[VolumeCurve], list[str]]: ...
 
 
-def load_volume_curves(path: str | os.PathLike[str], with_names: bool = False):  # type: ignore[no-untyped-def]
+def load_volume_curves(path: str | os.PathLike[str],
+                       with_names: bool = False) -> list[VolumeCurve] | tuple[list[VolumeCurve], list[str]]:
     """Read ``{"curves": [{"chamber": name, "pressures": [...Pa], "volumes": [...m^3]}, ...]}``.
 
     With ``with_names`` also returns the chamber names ('' where a curve has none), so the
@@ -102,7 +104,8 @@ def load_volume_curves(path: str | os.PathLike[str], with_names: bool = False): 
     p = Path(path)
     try:
         data = json.loads(p.read_text())
-        curves = [VolumeCurve(np.asarray(c["pressures"], float), np.asarray(c["volumes"], float)) for c in data["curves"]]
+        curves = [VolumeCurve(np.asarray(c["pressures"], float), np.asarray(c["volumes"], float))
+                  for c in data["curves"]]
         names = [str(c.get("chamber", "")) for c in data["curves"]]
         return (curves, names) if with_names else curves
     except OSError as exc:

@@ -133,7 +133,8 @@ def load_hardware_config(path: str | os.PathLike[str] | None = None) -> Hardware
     # The same rule as valve_driver_node's heartbeat_period: one late beat must not vent.
     if not 0 < serial.heartbeat_interval_s * 1000.0 <= limits.heartbeat_ms / 3.0:
         raise InputError(f"{p}: serial.heartbeat_interval_s {serial.heartbeat_interval_s} s must be > 0 and at most "
-                         f"a third of limits.heartbeat_ms {limits.heartbeat_ms}: one late beat would vent every chamber")
+                         f"a third of limits.heartbeat_ms {limits.heartbeat_ms}: "
+                         "one late beat would vent every chamber")
     return HardwareConfig(
         serial=serial,
         limits=limits,
@@ -163,7 +164,8 @@ def load_calibration(path: str | os.PathLike[str] | None = None) -> CalibrationP
     return build_params(CalibrationParams, data["calibration"], "calibration")
 
 
-def write_calibration(path: str | os.PathLike[str], params: CalibrationParams, fit: dict[str, Any] | None = None) -> None:
+def write_calibration(path: str | os.PathLike[str], params: CalibrationParams,
+                      fit: dict[str, Any] | None = None) -> None:
     """Write calibration.yaml atomically: the parameters, and the fit report when given."""
     doc: dict[str, Any] = {"calibration": dataclasses.asdict(params)}
     if fit is not None:

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Sequence
+from typing import Any, TypeVar, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -69,7 +70,8 @@ class CalibrationParams:
                      positive=("sonic_conductance", "exhaust_conductance", "supply_pressure", "temperature"),
                      non_negative=("dead_volume", "valve_dead_time"))
         if not 0 < self.critical_pressure_ratio < 1:
-            raise InputError(f"calibration.critical_pressure_ratio: must be in (0, 1), got {self.critical_pressure_ratio!r}")
+            raise InputError("calibration.critical_pressure_ratio: must be in (0, 1), "
+                             f"got {self.critical_pressure_ratio!r}")
         if self.process not in ("isothermal", "adiabatic"):
             raise InputError(f"calibration.process: {self.process!r} is not 'isothermal' or 'adiabatic'")
 
@@ -87,12 +89,16 @@ class VolumeCurve:
 
     pressures: NDArray[np.float64]
     volumes: NDArray[np.float64]
+    # The PCHIP interpolant of the samples and its derivative (scipy has no types), built by __post_init__.
+    _interp: Any = dataclasses.field(init=False, repr=False, compare=False)
+    _slope: Any = dataclasses.field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         p = np.asarray(self.pressures, dtype=np.float64)
         v = np.asarray(self.volumes, dtype=np.float64)
         if p.ndim != 1 or p.shape != v.shape or len(p) < 2:
-            raise InputError(f"volume curve: pressures {p.shape} and volumes {v.shape} must be equal 1-d arrays of >= 2")
+            raise InputError(f"volume curve: pressures {p.shape} and volumes {v.shape} "
+                             "must be equal 1-d arrays of >= 2")
         if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
             raise InputError("volume curve: non-finite values")
         if p[0] != 0 or np.any(np.diff(p) <= 0):
@@ -118,13 +124,13 @@ class VolumeCurve:
         """V(p), m^3, for gauge pressures p (Pa); clamps below 0."""
         p = np.maximum(np.asarray(p, dtype=np.float64), 0.0)
         top = self.pressures[-1]
-        inside = np.asarray(self._interp(np.minimum(p, top)))  # type: ignore[attr-defined]
+        inside = np.asarray(self._interp(np.minimum(p, top)))
         return inside + np.maximum(p - top, 0.0) * self.compliance(top)
 
     def compliance(self, p: ArrayLike) -> NDArray[np.float64]:
         """dV/dp, m^3/Pa."""
         p = np.clip(np.asarray(p, dtype=np.float64), 0.0, self.pressures[-1])
-        return np.maximum(np.asarray(self._slope(p)), 0.0)  # type: ignore[attr-defined]
+        return np.maximum(np.asarray(self._slope(p)), 0.0)
 
 
 def synthetic_volume_curve(rest_volume: float = 20e-6, inflated_volume: float = 45e-6,
@@ -246,6 +252,9 @@ class ObserverState:
     sensed: NDArray[np.bool_]
 
 
+_Item = TypeVar("_Item")
+
+
 class InflationModel:
     """Durations for target pressures, per chamber.
 
@@ -255,7 +264,8 @@ class InflationModel:
     observer and the firmware's inflate budget).
     """
 
-    def __init__(self, curves: VolumeCurve | Sequence[VolumeCurve], params: CalibrationParams | Sequence[CalibrationParams],
+    def __init__(self, curves: VolumeCurve | Sequence[VolumeCurve],
+                 params: CalibrationParams | Sequence[CalibrationParams],
                  n_chambers: int, max_pulse_ms: int, full_vent_ms: int, tolerance_pa: float = 50.0,
                  vent_below_pa: float = 200.0) -> None:
         self.n_chambers = n_chambers
@@ -353,10 +363,11 @@ class InflationModel:
                                                        self.params[chamber]))
         return self._pressure_cache[key]
 
-    def _per_chamber(self, value: object, cls: type, name: str) -> list:  # type: ignore[type-arg]
+    def _per_chamber(self, value: _Item | Sequence[_Item], cls: type[_Item], name: str) -> list[_Item]:
         if isinstance(value, cls):
             return [value] * self.n_chambers
-        items = list(value)  # type: ignore[call-overload]
+        # Not one cls, so a sequence of them (mypy does not narrow a type variable on a failed isinstance).
+        items = list(cast("Sequence[_Item]", value))
         if len(items) != self.n_chambers:
             raise InputError(f"inflation model: {len(items)} {name} for {self.n_chambers} chambers")
         return items

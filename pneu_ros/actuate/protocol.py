@@ -19,6 +19,7 @@ import re
 import struct
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from ..config import shipped_dir
 from ..errors import InputError
@@ -50,7 +51,8 @@ def _read_codes(path: Path) -> dict[str, dict[str, tuple[int, str]]]:
 _CODES = _read_codes(CODES_CSV)
 
 
-def _enum(kind: str, base: type = enum.IntEnum) -> type:
+def _enum(kind: str, base: enum.EnumMeta = enum.IntEnum) -> Any:
+    # Any: the members are the rows of the CSV, read at import, so no static checker can know them.
     return base(kind.title().replace("_", ""), {name: v for name, (v, _) in _CODES[kind].items()})
 
 
@@ -342,13 +344,16 @@ _STATUS_CHAMBER = struct.Struct("<BBHHH")
 def parse_status(data: bytes) -> DeviceStatus:
     if len(data) < _STATUS_HEAD.size:
         raise FrameError(Reason.BAD_LENGTH, f"STATUS answer of {len(data)} bytes is too short")
-    uptime, flags, cause, proto, major, minor, patch, n, *counters = _STATUS_HEAD.unpack_from(data)
+    (uptime, flags, cause, proto, major, minor, patch, n,
+     frames_ok, crc_errors, frame_errors, nacks, duplicates, heartbeat_trips) = _STATUS_HEAD.unpack_from(data)
     if len(data) != _STATUS_HEAD.size + n * _STATUS_CHAMBER.size:
         raise FrameError(Reason.BAD_LENGTH, f"STATUS answer of {len(data)} bytes for {n} chambers")
     chambers = []
     for i in range(n):
-        state, valves, remaining, used, raw = _STATUS_CHAMBER.unpack_from(data, _STATUS_HEAD.size + i * _STATUS_CHAMBER.size)
+        chamber_offset = _STATUS_HEAD.size + i * _STATUS_CHAMBER.size
+        state, valves, remaining, used, raw = _STATUS_CHAMBER.unpack_from(data, chamber_offset)
         chambers.append(ChamberStatus(state, bool(valves & 1), bool(valves & 2),
                                       None if remaining == 0xFFFF else remaining, used,
                                       None if raw == 0xFFFF else raw))
-    return DeviceStatus(uptime, flags, cause, proto, (major, minor, patch), *counters, chambers=tuple(chambers))
+    return DeviceStatus(uptime, flags, cause, proto, (major, minor, patch), frames_ok, crc_errors, frame_errors,
+                        nacks, duplicates, heartbeat_trips, chambers=tuple(chambers))

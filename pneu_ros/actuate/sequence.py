@@ -147,7 +147,7 @@ def check_sequence_against_bundle(sequence_path: str | Path, bundle_dir: str | P
 
     sequence = load_sequence(sequence_path)
     bundle = load_design_bundle(bundle_dir)
-    for name, pressures in zip(bundle.target_names, bundle.pressures):
+    for name, pressures in zip(bundle.target_names, bundle.pressures, strict=True):
         if not np.all(np.isfinite(pressures)):
             raise InputError(f"{Path(bundle_dir) / 'design.json'}: the pressures of target {name!r} are not finite")
     try:

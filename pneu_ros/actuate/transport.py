@@ -20,6 +20,7 @@ import queue
 import threading
 import time
 from collections.abc import Callable
+from typing import Any
 
 from ..errors import HardwareError, InputError
 from .emulator import DeviceEmulator
@@ -91,7 +92,8 @@ class SerialTransport(Transport):
         self.backoff_max_s = backoff_max_s
         self.open_settle_s = open_settle_s
         self.generation = 0
-        self._serial = None
+        # A pyserial port (pyserial has no types), None while closed.
+        self._serial: Any | None = None
         self._reader: threading.Thread | None = None
         self._stop = threading.Event()
         self._broken: Exception | None = None
@@ -125,10 +127,12 @@ class SerialTransport(Transport):
             # Opening a real board's port pulses DTR and resets it; its bootloader eats
             # what arrives in the first moments.
             time.sleep(self.open_settle_s)
-        self._serial.reset_input_buffer()
+        port = self._serial
+        port.reset_input_buffer()
         self._broken = None
         self._stop.clear()
-        self._reader = threading.Thread(target=self._read_loop, name=f"pneu-serial-{self.url}", daemon=True)
+        self._reader = threading.Thread(target=self._read_loop, args=(port,), name=f"pneu-serial-{self.url}",
+                                        daemon=True)
         self._reader.start()
         self.generation += 1
 
@@ -162,11 +166,10 @@ class SerialTransport(Transport):
 
     # -------------------------------------------------------------- reader thread
 
-    def _read_loop(self) -> None:
+    def _read_loop(self, port: Any) -> None:
         import serial
 
         splitter = FrameSplitter()
-        port = self._serial
         while not self._stop.is_set():
             try:
                 data = port.read(max(1, port.in_waiting))
@@ -209,7 +212,7 @@ class SerialTransport(Transport):
             seq = self._seq
             self._seq = (self._seq + 1) & 0xFF
             frame = encode_frame(seq, msg_type, body)
-            for attempt in range(self.retries + 1):
+            for _attempt in range(self.retries + 1):
                 if self._broken is not None:
                     self._reconnect()
                     # The board was reset by the reopen: this request's effect is unknown

@@ -5,9 +5,15 @@ from __future__ import annotations
 import argparse
 import signal
 import threading
+from collections.abc import Callable
+from types import FrameType
+from typing import Any
+
+# What signal.signal takes and returns: a function, SIG_DFL or SIG_IGN, or None (not set from Python).
+_Handler = Callable[[int, FrameType | None], Any] | int | None
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser("bag", help="record, play and inspect rosbag2 bags (mcap or sqlite3)")
     sub = p.add_subparsers(dest="bag_command", metavar="ACTION", required=True)
 
@@ -17,7 +23,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     rec.add_argument("--storage", default="mcap", choices=["mcap", "sqlite3"], help="default: mcap")
     rec.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
     rec.add_argument("--count", type=int, default=None, metavar="N", help="stop after N messages")
-    rec.set_defaults(func=run_record)
+    rec.set_defaults(func=run_record, handles_stop_signals=True)
 
     play = sub.add_parser("play", help="publish a bag's messages on its timing")
     play.add_argument("bag", metavar="BAG")
@@ -49,21 +55,25 @@ class StopSignals:
 
     def __init__(self) -> None:
         self.received: int | None = None
-        self._previous: dict[int, object] = {}
+        self._previous: dict[int, _Handler] = {}
 
     def __call__(self) -> bool:
         return self.received is not None
 
     def __enter__(self) -> StopSignals:
+        from .main import unblock_stop_signals
+
         if threading.current_thread() is threading.main_thread():
             for number in self.SIGNALS:
                 self._previous[number] = signal.signal(number, self._on_signal)
+        # `pneu` held them back until now (cli/main.py): one sent while it started is taken here.
+        unblock_stop_signals()
         return self
 
     def __exit__(self, *exc_info: object) -> None:
         for number, previous in self._previous.items():
             # None: the previous handler was not installed from Python; the default is the nearest.
-            signal.signal(number, previous if previous is not None else signal.SIG_DFL)  # type: ignore[arg-type]
+            signal.signal(number, previous if previous is not None else signal.SIG_DFL)
         self._previous.clear()
 
     def _on_signal(self, number: int, _frame: object) -> None:
@@ -80,9 +90,12 @@ def run_record(args: argparse.Namespace) -> int:
     if args.count is not None and args.count <= 0:
         raise InputError(f"--count: must be > 0, got {args.count}")
     check_creatable(args.output)
+    from ..nodes.bag_nodes import check_topic_names
+
     check_topic_names(args.topics)
-    # Before the heavy imports (rosbags, rclpy: seconds on a loaded machine): a SIGINT or SIGTERM
-    # from here on gives a complete bag, empty if it came before the recording started.
+    # `pneu` holds SIGINT and SIGTERM back until StopSignals has its handlers in place
+    # (cli/main.py), so one sent at any moment after the start gives a complete bag, empty if it
+    # came before the recording started.
     with StopSignals() as stop:
         from ..bags import BagWriter
 
@@ -96,21 +109,6 @@ def run_record(args: argparse.Namespace) -> int:
             writer.close()
     print(f"{args.output}: {writer.count} message(s)")
     return 0
-
-
-def check_topic_names(names: list[str]) -> None:
-    """InputError in one line for the first name that is no valid ROS topic name (before any output)."""
-    from rclpy.exceptions import InvalidTopicNameException
-    from rclpy.validate_topic_name import validate_topic_name
-
-    from ..errors import InputError
-
-    for name in names:
-        try:
-            validate_topic_name(name)
-        except InvalidTopicNameException as exc:
-            reason = str(exc).splitlines()[0].removeprefix("Invalid topic name: ").rstrip(":")
-            raise InputError(f"topic {name!r}: {reason}") from None
 
 
 def run_play(args: argparse.Namespace) -> int:

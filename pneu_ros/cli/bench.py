@@ -8,9 +8,11 @@ from typing import Any
 # Table 1 of the paper: (scene, mode) -> n_vert, n_tet, n_bvert, n_target, n_chamber, n_var_mat,
 # n_iteration, seconds, Hausdorff per target.
 PAPER_TABLE1: dict[str, dict[str, Any]] = {
-    "cylinder-stretch": dict(scene="cylinder-stretch", mode="frame", row=(4173, 12602, 4400, 1, 1, 661, 86, 522, [4.18e-3])),
+    "cylinder-stretch": dict(scene="cylinder-stretch", mode="frame",
+                             row=(4173, 12602, 4400, 1, 1, 661, 86, 522, [4.18e-3])),
     "cylinder-bend": dict(scene="cylinder-bend", mode="frame", row=(4173, 12602, 4400, 1, 1, 661, 100, 508, [4.62e-3])),
-    "cylinder-expand": dict(scene="cylinder-expand", mode="frame", row=(4173, 12602, 4400, 1, 1, 661, 20, 218, [2.92e-2])),
+    "cylinder-expand": dict(scene="cylinder-expand", mode="frame",
+                            row=(4173, 12602, 4400, 1, 1, 661, 20, 218, [2.92e-2])),
     "cylinder-stretch-II": dict(scene="cylinder-stretch", mode="full-space",
                                 row=(4173, 12602, 4400, 1, 1, 1862, 54, 1737, [2.22e-2])),
     "cylinder-bend-II": dict(scene="cylinder-bend", mode="full-space",
@@ -46,7 +48,7 @@ SIZES = ("paper", "coarse", "full")
 COLUMNS = ("n_vert", "n_tet", "n_bvert", "n_target", "n_chamber", "n_var_mat", "n_iteration", "seconds", "hausdorff")
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "bench", help="run Table 1's scenes through `pneu design` and print them beside the paper's numbers",
         description=("Rows: " + ", ".join(PAPER_TABLE1) + ". The -II rows are the full-space baseline of "
@@ -57,9 +59,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("-o", "--output", metavar="DIR",
                    help="keep each row's design directory in DIR/<row> (and resume finished stages)")
     p.add_argument("--size", choices=SIZES, default="paper",
-                   help=("problem size: 'paper' (default) the settings nearest the paper's #tet and #var-mat per scene (see "
-                         "PAPER_SIZE in pneu_ros/cli/bench.py), 'coarse' the coarse scenes (about 1/5 of the "
-                         "boundary vertices, quality meshing), 'full' the full scenes with their TetGen bound"))
+                   help=("problem size: 'paper' (default) the settings nearest the paper's #tet and #var-mat "
+                         "per scene (see PAPER_SIZE in pneu_ros/cli/bench.py), 'coarse' the coarse scenes "
+                         "(about 1/5 of the boundary vertices, quality meshing), 'full' the full scenes with "
+                         "their TetGen bound"))
     p.add_argument("--coarse", action="store_const", dest="size", const="coarse", help="the same as --size coarse")
     p.add_argument("--config", metavar="FILE", help="design configuration YAML")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -102,9 +105,9 @@ def run(args: argparse.Namespace) -> int:
             # The user's --set comes after the size's overrides, so it wins.
             config = load_design_config(args.config, [*preset, *args.overrides])
             scene = make_scene(spec["scene"], coarse=coarse)
+            max_volume = scene.max_tet_volume if bound == "scene" else None
             content = run_design_pipeline(scene.rest_vertices, scene.faces, scene.targets, scene.target_names,
-                                          base / row, config, max_volume=scene.max_tet_volume if bound == "scene" else None,
-                                          mode=spec["mode"], quiet=True,
+                                          base / row, config, max_volume=max_volume, mode=spec["mode"], quiet=True,
                                           log=lambda line, row=row: print(f"  {row}: {line}", file=sys.stderr))
             ours = content["table1"]
             continuous = content.get("palette", {}).get("continuous_hausdorff")
@@ -115,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
             if args.json:
                 print(json.dumps({"row": row, "ours": ours, "continuous_hausdorff": continuous, "cpu_seconds": cpu,
                                   "load_average": load, "mesh": mesh,
-                                  "paper": dict(zip(COLUMNS, spec["row"]))}))
+                                  "paper": dict(zip(COLUMNS, spec["row"], strict=True))}))
             else:
                 print(format_row(row, ours, spec["row"], cpu, load, continuous) + f"   ({mesh})")
                 sys.stdout.flush()
@@ -150,7 +153,7 @@ def format_row(row: str, ours: dict[str, Any], paper: tuple[Any, ...], cpu: floa
 
     mine = tuple(ours[c] for c in COLUMNS)
     speedup = paper[7] / max(ours["seconds"], 1e-9)
-    better = all(h <= p for h, p in zip(ours["hausdorff"], paper[8]))
+    better = all(h <= p for h, p in zip(ours["hausdorff"], paper[8], strict=True))
     extra = ""
     if continuous:
         extra += f", continuous optimum {', '.join(f'{h:.2e}' for h in continuous)}"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "calibrate", help="fit orifice conductance, critical ratio, dead volume, supply pressure and valve "
                           "dead time to inflation curves",
@@ -15,7 +15,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("-o", "--output", required=True, help="calibration YAML to write, e.g. config/calibration.yaml")
     p.add_argument("--volume-curve", default=None,
                    help="chamber V(p) as CSV pressure_pa,volume_m3 (default: the stand-in curve of hardware.yaml)")
-    p.add_argument("--process", choices=("isothermal", "adiabatic"), default="isothermal", help="gas process in the chamber")
+    p.add_argument("--process", choices=("isothermal", "adiabatic"), default="isothermal",
+                   help="gas process in the chamber")
     p.add_argument("--config", default=None, help="hardware YAML (default: config/hardware.yaml)")
     p.set_defaults(func=run)
 
@@ -57,7 +58,8 @@ def run(args: argparse.Namespace) -> int:
     fit = fit_calibration(curves, volume, initial)
     write_calibration(args.output, fit.params, fit={**fit.report(), "curves": [c.source for c in curves]})
     prm = fit.params
-    print(f"sonic_conductance {prm.sonic_conductance:.4g} m^3/(s Pa)  critical_pressure_ratio {prm.critical_pressure_ratio:.3f}  "
+    print(f"sonic_conductance {prm.sonic_conductance:.4g} m^3/(s Pa)  "
+          f"critical_pressure_ratio {prm.critical_pressure_ratio:.3f}  "
           f"dead_volume {prm.dead_volume * 1e6:.3f} cm^3  supply_pressure {prm.supply_pressure:.0f} Pa  "
           f"valve_dead_time {prm.valve_dead_time * 1e3:.2f} ms")
     print(f"rms {fit.rms_pa:.1f} Pa, max {fit.max_abs_pa:.1f} Pa over {fit.n_points} samples -> {args.output}")

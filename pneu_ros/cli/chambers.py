@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "chambers",
         help="find the rigid regions and pneumatic chambers for a rest surface and its targets",
@@ -27,7 +32,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.set_defaults(func=run)
 
 
-def _read_indices(path: str, n: int):  # type: ignore[no-untyped-def]
+def _read_indices(path: str, n: int) -> NDArray[np.bool_]:
     import numpy as np
 
     from ..config import read_text_bounded
@@ -73,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
         layout.save(staging)
     summary = layout.summary()
     chambers = ", ".join(f"{c['index']}: {c['rest_volume_m3'] * 1e9:.0f} mm^3 -> {c['inflating_target_name']}"
-                         for c in summary["chambers"])  # type: ignore[union-attr]
+                         for c in summary["chambers"])
     print(f"{args.output}: {summary['n_chambers']} chamber(s) ({chambers}); min wall "
           f"{layout.min_wall_thickness * 1e3:.2f} mm; {summary['always_rigid_tets']} always-rigid of "
           f"{summary['n_tets']} tets")

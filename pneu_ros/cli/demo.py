@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
+import subprocess
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -24,13 +26,14 @@ RECORDED_TOPICS = ("/pneu/design", "/pneu/pose_target", "/pneu/chamber_pressures
                    "/pneu/valve_state", "/pneu/predicted_surface")
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "demo", help="design a scene, fabricate it, and drive it through the ROS graph and the firmware in simavr",
         description="The main job on a built-in scene: design, fabrication files, the node graph against the "
                     "valve-array firmware in simavr, a bag of the run, and pictures of the predicted poses. "
                     "A second run reuses the finished design stages.")
-    p.add_argument("--scene", default=DEFAULT_SCENE, help=f"scene name (default {DEFAULT_SCENE}; see pneu scene --list)")
+    p.add_argument("--scene", default=DEFAULT_SCENE,
+                   help=f"scene name (default {DEFAULT_SCENE}; see pneu scene --list)")
     p.add_argument("--full", action="store_true", help="the scene at the paper's resolution (slow) instead of coarse")
     p.add_argument("-o", "--output", default="out/demo", metavar="DIR", help="output directory (default out/demo)")
     p.add_argument("--hold", type=float, default=1.5, metavar="S", help="seconds each pose is held (default 1.5)")
@@ -97,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
     fabrication = fabricate_bundle(bundle, out / "fabrication", config=config,
                                    progress=lambda step: say(f"fabrication: {step}"))
     say(f"fabrication: {fabrication.summary_line()}")
+    assert fabrication.directory is not None, "fabricate_bundle sets the directory it wrote"
     for line in json.loads((fabrication.directory / "fabrication.json").read_text()).get("headlines", []):
         say(f"fabrication: {line}")
 
@@ -110,8 +114,9 @@ def run(args: argparse.Namespace) -> int:
     say(f"pictures: {len(pictures)} predicted pose(s)")
 
     print("\nWhere everything is:")
-    for label, path in (("scene (mm)", scene_dir), ("design bundle", bundle), ("design summary", bundle / "design.json"),
-                        ("error heat map", bundle / "error_heatmap.png"), ("fabrication", fabrication.directory),
+    for label, path in (("scene (mm)", scene_dir), ("design bundle", bundle),
+                        ("design summary", bundle / "design.json"), ("error heat map", bundle / "error_heatmap.png"),
+                        ("fabrication", fabrication.directory),
                         ("report", fabrication.report), ("sequence", sequence_path), ("bag (mcap)", out / "run_bag"),
                         ("valve pin log", out / "valve_pins.csv"), ("node logs", out / "logs"),
                         ("pose pictures", out / "poses")):
@@ -148,8 +153,6 @@ def drive_graph(bundle: Path, sequence: Path, n_steps: int, hold: float, out: Pa
     process id), play ``sequence`` once, record a bag."""
     import os
     import shutil
-    import signal
-    import subprocess
     import sys
 
     from ..actuate.simulator import FirmwareSimulator, read_pin_log
@@ -198,15 +201,24 @@ def drive_graph(bundle: Path, sequence: Path, n_steps: int, hold: float, out: Pa
                     commands, surfaces = len(client.commands), len(client.surfaces)
             finally:
                 client.close()
-                recorder.send_signal(signal.SIGINT)
-                try:
-                    recorder.wait(30)
-                except subprocess.TimeoutExpired:
-                    recorder.kill()
-                    recorder.wait()
+                stop_recorder(recorder)
         if recorder.returncode != 0:
             raise PneuError(f"pneu bag record exited with code {recorder.returncode}; see {logs / 'bag.log'}")
     return {"commands": commands, "surfaces": surfaces, "pin_changes": len(read_pin_log(pin_log))}
+
+
+def stop_recorder(recorder: subprocess.Popen[bytes]) -> None:
+    """SIGINT, then SIGTERM if it is still running 20 s later (a signal is lost only if it comes
+    while Python itself starts, before `pneu` can hold it back), then SIGKILL 10 s after that."""
+    for number, patience_s in ((signal.SIGINT, 20.0), (signal.SIGTERM, 10.0)):
+        recorder.send_signal(number)
+        try:
+            recorder.wait(patience_s)
+            return
+        except subprocess.TimeoutExpired:
+            continue
+    recorder.kill()
+    recorder.wait()
 
 
 def draw_bag_poses(bag: Path, bundle_dir: Path, directory: Path) -> list[Path]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "fabricate", help="write print files (STL per material in mm, 3MF, VTU), channels, split plan and report",
         description=(
@@ -17,7 +17,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("directory", metavar="DIR", help="design directory (design.json, simulation.npz, frame/)")
     p.add_argument("-o", "--output", metavar="OUT", help="output directory (default DIR/fabrication)")
     p.add_argument("--materials", metavar="FILE", help="palette YAML (default config/materials.yaml)")
-    p.add_argument("--config", metavar="FILE", help="design configuration YAML (section fabricate; default config/design.yaml)")
+    p.add_argument("--config", metavar="FILE",
+                   help="design configuration YAML (section fabricate; default config/design.yaml)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a configuration value, e.g. fabricate.channel_radius=1.5e-3 (SI units: m)")
     p.add_argument("--port", action="append", default=[], metavar="CHAMBER=X,Y,Z",
@@ -59,7 +60,7 @@ def parse_ports(items: list[str], chamber_names: tuple[str, ...]) -> dict[int, t
             raise InputError(f"--port {item!r}: expected three coordinates X,Y,Z in mm, got {len(xyz)}")
         if not all(math.isfinite(v) for v in xyz):
             raise InputError(f"--port {item!r}: coordinates must be finite numbers in mm")
-        ports[index] = xyz  # type: ignore[assignment]
+        ports[index] = xyz
     return ports
 
 
@@ -99,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
 
     result = fabricate_bundle(args.directory, args.output, params, say, palette=palette, ports=ports,
                               pictures=not args.no_pictures)
+    assert result.directory is not None, "fabricate_bundle sets the directory it wrote"
     print(f"{result.directory}: {result.summary_line()}; {len(result.files)} files, report {result.report}")
     for line in json.loads((result.directory / "fabrication.json").read_text()).get("headlines", []):
         print(f"  {line}")

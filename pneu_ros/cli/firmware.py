@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser("firmware", help="build the valve-array firmware or run it in simavr")
     actions = p.add_subparsers(dest="action", metavar="ACTION", required=True)
     actions.add_parser("build", help="make -C firmware (avr-gcc + arduino-core-avr; output in firmware/build/)")
@@ -13,7 +13,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         "sim", help="run the built firmware in simavr; prints the pty path on its first line",
         description="Runs until Ctrl-C. Connect with `pneu valves --port PTY --settle 0 status`.")
     sim.add_argument("--pin-log", default=None, help="write valve pin changes as CSV t_ms,pin,value (simulated ms)")
-    sim.add_argument("--link", default=None, help="symlink to create for the pty (default: the pty's own /dev/pts path)")
+    sim.add_argument("--link", default=None,
+                     help="symlink to create for the pty (default: the pty's own /dev/pts path)")
     sim.add_argument("--speed", type=float, default=1.0,
                      help="at most this many simulated seconds per wall second (0: as fast as possible)")
     sim.add_argument("--duration", type=float, default=0.0, help="stop after this many simulated s (0: never)")

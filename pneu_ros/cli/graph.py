@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import os
 from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from ..graph import GraphSpec
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "graph", help="start the ROS 2 node graph as processes (stands in for the launch file)",
         description="Starts design_node, simulation_node, pose_sequencer_node and valve_driver_node with the "
@@ -17,7 +22,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     port.add_argument("--port", default=None, metavar="URL", help="valve array: pyserial URL or emulator://")
     port.add_argument("--sim", action="store_true", help="run the firmware in simavr and drive it over its pty")
     p.add_argument("--pin-log", default=None, metavar="CSV", help="with --sim: write the valve pin changes here")
-    p.add_argument("--sequence", default=None, metavar="YAML", help="pose sequence for pose_sequencer_node, started once the valve driver has its design and V(p) curves")
+    p.add_argument("--sequence", default=None, metavar="YAML",
+                   help="pose sequence for pose_sequencer_node, started once the valve driver has its design "
+                        "and V(p) curves")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
     p.add_argument("--namespace", default="", metavar="NS",
                    help="ROS 2 namespace of the graph's nodes, topics and services (e.g. rig_a: /rig_a/pneu/...), "
@@ -136,26 +143,26 @@ def start_sequence_when_ready(running: Callable[[], bool], namespace: str = "") 
         client.close()
 
 
-def rig_supply_pressure(spec: object) -> float:
+def rig_supply_pressure(spec: GraphSpec) -> float:
     """The supply (Pa gauge) the graph's valve driver will use: its ``supply_pressure`` parameter,
     or (0) the calibration file's, the same number the design bounds its pressures by."""
     from ..actuate.hardware import calibration_file_of, load_calibration
 
-    value = float(spec.parameter("valve_driver_node", "supply_pressure") or 0.0)  # type: ignore[attr-defined]
+    value = float(spec.parameter("valve_driver_node", "supply_pressure") or 0.0)
     if value > 0:
         return value
     return load_calibration(calibration_file_of(
-        spec.parameter("valve_driver_node", "hardware_file") or None,  # type: ignore[attr-defined]
-        spec.parameter("valve_driver_node", "calibration_file") or None)).supply_pressure  # type: ignore[attr-defined]
+        spec.parameter("valve_driver_node", "hardware_file") or None,
+        spec.parameter("valve_driver_node", "calibration_file") or None)).supply_pressure
 
 
-def check_bundle_within_supply(bundle: object, supply: float) -> None:
+def check_bundle_within_supply(bundle: str | os.PathLike[str], supply: float) -> None:
     """Refuse (InputError, one line) a design whose pressures the rig's supply cannot reach."""
     from ..errors import InputError
     from ..optimize.bundle import load_design_bundle
 
-    design = load_design_bundle(bundle)  # type: ignore[arg-type]
-    for name, row in zip(design.target_names, design.pressures):
+    design = load_design_bundle(bundle)
+    for name, row in zip(design.target_names, design.pressures, strict=True):
         if float(row.max(initial=0.0)) > supply * (1 + 1e-9):
             raise InputError(f"--bundle {bundle}: target {name!r} asks {float(row.max()) / 1e3:.1f} kPa gauge, above "
                              f"the rig's supply {supply / 1e3:.1f} kPa (calibration supply_pressure, or "

@@ -6,7 +6,7 @@ import argparse
 import json
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser("info", help="print versions, the config directory and the sparse solver in use")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)

@@ -14,6 +14,7 @@ import argparse
 import importlib
 import signal
 import sys
+import threading
 from collections.abc import Sequence
 from typing import NoReturn
 
@@ -63,10 +64,36 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: The signals that stop a command. While ``pneu`` starts (the subcommands' imports, argument
+#: parsing) they are blocked: a SIGINT then waits in the kernel until the command can take it,
+#: instead of raising KeyboardInterrupt inside an import, where Python may print "Exception
+#: ignored" and drop it (a recorder then never stopped: benchmarks/bench_bag_record_stop.py).
+STOP_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM})
+
+
+def unblock_stop_signals() -> None:
+    """Let :data:`STOP_SIGNALS` in (one that came meanwhile is delivered now). A command that
+    handles its own signals (``set_defaults(handles_stop_signals=True)``) calls it once its handlers
+    are in place; for every other command :func:`main` calls it before the command runs."""
+    if threading.current_thread() is threading.main_thread():
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    previous_mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS) if in_main_thread else None
+    try:
+        return _run(argv)
+    finally:
+        if previous_mask is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous_mask)
+
+
+def _run(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "func", None) is None:
+        unblock_stop_signals()
         parser.print_help()
         return 0
     # Ctrl-C interrupts every command, even when SIGINT came in ignored (a background job of a
@@ -74,6 +101,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     # and `pneu demo` stop and vent on it.
     signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
+        if not getattr(args, "handles_stop_signals", False):
+            unblock_stop_signals()
         return int(args.func(args) or 0)
     except PneuError as exc:
         message = " ".join(str(exc).split())

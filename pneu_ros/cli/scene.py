@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "scene", help="write a built-in test scene (rest.obj, target_<name>.obj) in millimetres")
     p.add_argument("name", nargs="?", help="scene name (see --list)")

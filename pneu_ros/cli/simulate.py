@@ -18,15 +18,20 @@ import dataclasses
 import json
 import operator
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError
 
+if TYPE_CHECKING:
+    from ..mesh import TetMesh
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "simulate", help="equilibrium of a soft object under gauge chamber pressures (Neo-Hookean FEM)",
         description=(__doc__ or "").replace("``", ""), formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -44,7 +49,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--nu", type=float, default=None, dest="poisson_ratio", metavar="V",
                    help="Poisson's ratio in (-1, 0.5) (default: fem.poisson_ratio of design.yaml)")
     p.add_argument("--element", default=None,
-                   choices=("nodal_pressure", "nodal_pressure_star", "linear", "quadratic_mean_dilatation", "quadratic"),
+                   choices=("nodal_pressure", "nodal_pressure_star", "linear", "quadratic_mean_dilatation",
+                            "quadratic"),
                    help="tet element (default: fem.element of design.yaml, nodal_pressure; linear is the paper's; "
                         "the quadratic ones are the accurate reference, about 10x slower on the same mesh)")
     p.add_argument("--units", default="mm", choices=("mm", "m"), help="length unit of files and --fix (default mm)")
@@ -58,8 +64,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 
 _COMPARE = {ast.Lt: operator.lt, ast.LtE: operator.le, ast.Gt: operator.gt, ast.GtE: operator.ge,
             ast.Eq: operator.eq, ast.NotEq: operator.ne}
-_BINARY = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul, ast.Div: operator.truediv,
-           ast.Pow: operator.pow, ast.Mod: operator.mod, ast.BitAnd: np.logical_and, ast.BitOr: np.logical_or}
+_BINARY: dict[type[ast.operator], Callable[[Any, Any], Any]] = {
+    ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul, ast.Div: operator.truediv,
+    ast.Pow: operator.pow, ast.Mod: operator.mod, ast.BitAnd: np.logical_and, ast.BitOr: np.logical_or}
 _FUNCTIONS = {"abs": np.abs, "sqrt": np.sqrt}
 
 
@@ -75,7 +82,7 @@ def fix_mask(expression: str, vertices: NDArray[np.float64]) -> NDArray[np.bool_
         raise InputError(f"--fix {expression!r}: not a valid expression") from None
     names = {"x": vertices[:, 0], "y": vertices[:, 1], "z": vertices[:, 2]}
 
-    def evaluate(node: ast.AST):  # type: ignore[no-untyped-def]
+    def evaluate(node: ast.AST) -> Any:  # a number, or an array or bool array over the vertices
         if isinstance(node, ast.Expression):
             return evaluate(node.body)
         if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) and not isinstance(node.value, bool):
@@ -100,7 +107,7 @@ def fix_mask(expression: str, vertices: NDArray[np.float64]) -> NDArray[np.bool_
         if isinstance(node, ast.Compare) and all(type(op) in _COMPARE for op in node.ops):
             left = evaluate(node.left)
             out = None
-            for op, comparator in zip(node.ops, node.comparators):
+            for op, comparator in zip(node.ops, node.comparators, strict=True):
                 right = evaluate(comparator)
                 part = _COMPARE[type(op)](left, right)
                 out = part if out is None else np.logical_and(out, part)
@@ -118,7 +125,7 @@ def fix_mask(expression: str, vertices: NDArray[np.float64]) -> NDArray[np.bool_
     return np.array(value)
 
 
-def _load(args: argparse.Namespace, scale: float):  # type: ignore[no-untyped-def]
+def _load(args: argparse.Namespace, scale: float) -> tuple[TetMesh, NDArray[np.int64], list[NDArray[np.int64]]]:
     """(TetMesh, outer faces, chamber faces list) from the input files."""
     from ..mesh import read_surface, read_tet_mesh, tetrahedralize, validate_domain
     from ..mesh.hygiene import check_design_scale
@@ -155,7 +162,8 @@ def _load(args: argparse.Namespace, scale: float):  # type: ignore[no-untyped-de
     return mesh, outer[1], chambers
 
 
-def _match_chamber(mesh, surface, name: str) -> NDArray[np.int64]:  # type: ignore[no-untyped-def]
+def _match_chamber(mesh: TetMesh, surface: tuple[NDArray[np.float64], NDArray[np.int64]],
+                   name: str) -> NDArray[np.int64]:
     """Chamber triangles of a tet mesh located by the vertex positions of a chamber file."""
     from scipy.spatial import cKDTree
 
@@ -164,7 +172,8 @@ def _match_chamber(mesh, surface, name: str) -> NDArray[np.int64]:  # type: igno
     distance, index = tree.query(vertices)
     tolerance = 1e-9 * float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
     if np.any(distance > tolerance):
-        raise InputError(f"{name}: {int(np.sum(distance > tolerance))} chamber vertices are not vertices of the tet mesh")
+        raise InputError(f"{name}: {int(np.sum(distance > tolerance))} chamber vertices "
+                         "are not vertices of the tet mesh")
     mapped = index[faces]
     boundary = {tuple(sorted(f)) for f in mesh.boundary_faces.tolist()}
     if not all(tuple(sorted(f)) in boundary for f in mapped.tolist()):

@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from ..actuate.client import ValveArrayClient
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "valves", help="status, timed pulses and vent of a valve array over serial",
         description="Connects (HELLO, then the limits of config/hardware.yaml), runs one action, exits. "
@@ -84,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _wait_for_vent(client, chamber: int, full_vent_ms: int) -> None:  # type: ignore[no-untyped-def]
+def _wait_for_vent(client: ValveArrayClient, chamber: int, full_vent_ms: int) -> None:
     """A board that was just reset (opening a real Uno's port resets it) refuses inflates until its
     boot vent has run ``full_vent_ms``, and so does a chamber that a VENT has not yet emptied:
     wait for that rather than be refused. Any other spent budget is the device's to refuse."""

@@ -60,8 +60,8 @@ def descriptor_components(descriptor: NDArray[np.int8], pairs: NDArray[np.int64]
     return labels
 
 
-def merge_small_clusters(labels: NDArray[np.int64], rest_volumes: NDArray[np.float64],
-                         pairs: NDArray[np.int64], ratio_threshold: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+def merge_small_clusters(labels: NDArray[np.int64], rest_volumes: NDArray[np.float64], pairs: NDArray[np.int64],
+                         ratio_threshold: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """Merge clusters with V_r < ``ratio_threshold`` into their largest neighbour.
 
     V_r is the cluster's rest volume over the total volume of the clustered (non-rigid)
@@ -130,4 +130,5 @@ def cluster_volume_changes(labels: NDArray[np.int64], rest_volumes: NDArray[np.f
     change = np.stack([np.bincount(labels[active], weights=volume_changes[active, k], minlength=n_clusters)
                        for k in range(volume_changes.shape[1])], axis=1) if n_clusters else \
         np.zeros((0, volume_changes.shape[1]))
-    return volume, change
+    # numpy's stub types bincount as intp, even with float weights.
+    return volume, change  # type: ignore[return-value]

@@ -10,12 +10,14 @@ import numpy as np
 from ..mesh.labels import ChamberLabel
 
 if TYPE_CHECKING:
+    from mpl_toolkits.mplot3d import Axes3D
+
     from .chambers import ChamberLayout
 
 CHAMBER_COLOURS = ("#d62728", "#1f77b4", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf")
 
 
-def _equal_axes(ax, points: np.ndarray) -> None:  # type: ignore[no-untyped-def]
+def _equal_axes(ax: Axes3D, points: np.ndarray) -> None:
     centre = 0.5 * (points.max(axis=0) + points.min(axis=0))
     half = 0.5 * float(np.max(np.ptp(points, axis=0)))
     ax.set_xlim(centre[0] - half, centre[0] + half)
@@ -28,7 +30,7 @@ def _equal_axes(ax, points: np.ndarray) -> None:  # type: ignore[no-untyped-def]
     ax.tick_params(labelsize=6)
 
 
-def plot_layout(layout: "ChamberLayout", path: str | os.PathLike[str], max_points: int = 6000, seed: int = 0) -> None:
+def plot_layout(layout: ChamberLayout, path: str | os.PathLike[str], max_points: int = 6000, seed: int = 0) -> None:
     """Write a PNG: (a) tets by label (grey always-rigid, colours chambers, pale soft), (b) the
     chamber surfaces inside the object with their principal strain directions, then the tet
     mesh deformed to each target (at most four) coloured the same way as (a)."""
@@ -55,7 +57,8 @@ def plot_layout(layout: "ChamberLayout", path: str | os.PathLike[str], max_point
     shown = np.concatenate([other, chamber])
 
     def colours(labels: np.ndarray) -> list[str]:
-        return [("#7f7f7f" if v == ChamberLabel.ALWAYS_RIGID else "#e8e0c8" if v == ChamberLabel.SOFT else CHAMBER_COLOURS[v % len(CHAMBER_COLOURS)])
+        return [("#7f7f7f" if v == ChamberLabel.ALWAYS_RIGID else "#e8e0c8" if v == ChamberLabel.SOFT
+                 else CHAMBER_COLOURS[v % len(CHAMBER_COLOURS)])
                 for v in labels]
 
     n_targets = min(4, len(layout.deformed))
@@ -77,7 +80,8 @@ def plot_layout(layout: "ChamberLayout", path: str | os.PathLike[str], max_point
     outer = Poly3DCollection(layout.rest_vertices[layout.faces] * mm, facecolor=(0.75, 0.75, 0.75, 0.08),
                              edgecolor=(0.4, 0.4, 0.4, 0.05), linewidths=0.2)
     ax.add_collection3d(outer)
-    for i, ((v, f), directions) in enumerate(zip(layout.chamber_surfaces, layout.chamber_strain_directions)):
+    surfaces_and_directions = zip(layout.chamber_surfaces, layout.chamber_strain_directions, strict=True)
+    for i, ((v, f), directions) in enumerate(surfaces_and_directions):
         colour = CHAMBER_COLOURS[i % len(CHAMBER_COLOURS)]
         ax.add_collection3d(Poly3DCollection(v[f] * mm, facecolor=colour, edgecolor="none", alpha=0.35))
         pick = rng.choice(len(f), min(len(f), 250), replace=False)

@@ -26,7 +26,8 @@ def tangent_green_strain(gradients: NDArray[np.float64], frames: NDArray[np.floa
     return np.einsum("fki,fkl,flj->fij", tangent, green, tangent)
 
 
-def principal_axes(strain2: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+def principal_axes(strain2: NDArray[np.float64]
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Per 2x2 symmetric strain: major-axis angle (rad, in the tangent frame), eigenvalues ``(f, 2)``
     (major first) and anisotropy ``lambda_1 - lambda_2`` ``(f,)``."""
     a, b, c = strain2[:, 0, 0], strain2[:, 0, 1], strain2[:, 1, 1]

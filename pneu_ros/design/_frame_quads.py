@@ -153,7 +153,7 @@ def stripe_phase(vertices: np.ndarray, faces: np.ndarray, line_field: np.ndarray
     psi = vec[0::2, 0] + 1j * vec[1::2, 0]
     phase = np.angle(psi)
     directed: dict[tuple[int, int], tuple[float, int]] = {}
-    for a_, b_, om, sg in zip(i.tolist(), j.tolist(), omega.tolist(), s.tolist()):
+    for a_, b_, om, sg in zip(i.tolist(), j.tolist(), omega.tolist(), s.tolist(), strict=True):
         delta = om + _wrap(sg * phase[b_] - phase[a_] - om)
         directed[(a_, b_)] = (delta, int(sg))
         directed[(b_, a_)] = (-sg * delta, int(sg))
@@ -247,8 +247,8 @@ def extract_quad_layout(vertices: np.ndarray, faces: np.ndarray, major: np.ndarr
     # Crossings of a family-0 line with a family-1 line inside one face.
     seg_by_face: list[dict[int, list[int]]] = [{}, {}]
     for fam in range(2):
-        for idx, seg in enumerate(families[fam][0]):
-            seg_by_face[fam].setdefault(seg.face, []).append(idx)
+        for seg_index, seg in enumerate(families[fam][0]):
+            seg_by_face[fam].setdefault(seg.face, []).append(seg_index)
     quad_points: list[np.ndarray] = []
     quad_face: list[int] = []
     on_segment: list[dict[int, list[tuple[float, int]]]] = [{}, {}]  # seg -> [(param, quad id)]
@@ -352,7 +352,7 @@ def _walk_family(segments: list[_Segment], on_segment: dict[int, list[tuple[floa
             last_sid, last_entry = chain[-1]
             stations.append((s_acc, -1, segments[last_sid].points[1 - last_entry], segments[last_sid].face))
         quad_stations = [k for k, st in enumerate(stations) if st[1] >= 0]
-        pairs = list(zip(quad_stations[:-1], quad_stations[1:]))
+        pairs = list(zip(quad_stations[:-1], quad_stations[1:], strict=True))
         first_sid, first_entry = chain[0]
         last_sid, last_entry = chain[-1]
         closed = len(chain) > 2 and segments[last_sid].ends[1 - last_entry] == segments[first_sid].ends[first_entry]
@@ -390,8 +390,9 @@ def split_long_edges(layout: QuadLayout, vertices: np.ndarray, faces: np.ndarray
     Where a line of the other family ends (at a branch point or a line-field singularity) the
     line of this family runs on to the next crossing, and its quad edge spans two cells: a
     T-junction of the quad layout. Such an edge longer than ``(1 + tolerance) edge_length`` is
-    cut into ``ceil(chord / ((1 + tolerance) edge_length))`` pieces of equal arc length along its line, but only when every piece's chord then lies within ``±tolerance`` of
-    ``edge_length``; the new (valence-2) quad vertices are the T-junctions' missing crossings.
+    cut into ``ceil(chord / ((1 + tolerance) edge_length))`` pieces of equal arc length along its
+    line, but only when every piece's chord then lies within ``±tolerance`` of ``edge_length``;
+    the new (valence-2) quad vertices are the T-junctions' missing crossings.
 
     Args:
         layout: the layout to split. vertices (n, 3) m, faces (f, 3): its surface.
@@ -440,7 +441,7 @@ def split_long_edges(layout: QuadLayout, vertices: np.ndarray, faces: np.ndarray
         pieces = plans[e]
         ids = [int(layout.edges[e, 0])] + list(range(next_id, next_id + len(pieces) - 1)) + [int(layout.edges[e, 1])]
         next_id += len(pieces) - 1
-        for a, b, piece in zip(ids[:-1], ids[1:], pieces):
+        for a, b, piece in zip(ids[:-1], ids[1:], pieces, strict=True):
             edges.append((a, b))
             family.append(int(layout.edge_family[e]))
             arc.append(float(np.linalg.norm(np.diff(piece, axis=0), axis=1).sum()))

@@ -118,6 +118,7 @@ def make_synthetic_layout(kind: str = "stretch", coarse: bool = True, two_chambe
     outer_v, outer_f = cylinder_surface(radius, height, edge)
     tet = tetrahedralize(outer_v, outer_f, max_volume=(edge ** 3) / 3.0)
     chamber_edge = 1.5 * MM if coarse else 1.0 * MM
+    specs: tuple[tuple[float, float, tuple[float, float, float]], ...]  # (radius, length, centre) per chamber
     if two_chambers:
         # Two stacked capsules with a 6 mm wall between their caps (z = -3 mm .. 3 mm).
         specs = ((8 * MM, 6 * MM, (0.0, 0.0, -14 * MM)), (8 * MM, 6 * MM, (0.0, 0.0, 14 * MM)))

@@ -22,6 +22,7 @@ import dataclasses
 import json
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,6 +30,9 @@ from numpy.typing import NDArray
 from ..errors import InputError, RefusedError
 from ..mesh.labels import ChamberLabel
 from ..mesh.tetmesh import TET_FACES, TetMesh
+
+if TYPE_CHECKING:
+    from .surfaces import SurfaceParams
 
 Surface = tuple[NDArray[np.float64], NDArray[np.int64]]
 
@@ -175,7 +179,7 @@ class ChamberLayout:
     def n_always_rigid(self) -> int:
         return int(np.sum(self.tet_label == LABEL_ALWAYS_RIGID))
 
-    def summary(self) -> dict[str, object]:
+    def summary(self) -> dict[str, Any]:
         """The content of ``chambers.json``."""
         return {
             "n_chambers": self.n_chambers,
@@ -216,7 +220,7 @@ class ChamberLayout:
         for i, (v, f) in enumerate(self.chamber_surfaces):
             write_surface(out / f"chamber_{i}.obj", v, f, units="mm")
         rest_volumes = self.tet_mesh.volumes
-        for name, x in zip(self.target_names, self.deformed):
+        for name, x in zip(self.target_names, self.deformed, strict=True):
             gradients = tet_deformation_gradients(self.tet_mesh.vertices, x, self.tet_mesh.tets)
             change = _tet_volumes(x, self.tet_mesh.tets) - rest_volumes
             write_tet_mesh(out / f"deformed_{_safe(name)}.vtu", self.tet_mesh.with_vertices(x),
@@ -232,7 +236,7 @@ class ChamberLayout:
             "min_wall_thickness": np.asarray(self.min_wall_thickness),
             "violated_share": np.asarray(self.violated_share),
         }
-        for k, (t, d) in enumerate(zip(self.targets, self.deformed)):
+        for k, (t, d) in enumerate(zip(self.targets, self.deformed, strict=True)):
             arrays[f"target_{k}"] = t
             arrays[f"deformed_{k}"] = d
         for i in range(self.n_chambers):
@@ -242,7 +246,8 @@ class ChamberLayout:
             arrays[f"chamber_{i}_strain_eigenvalues"] = self.chamber_strain_eigenvalues[i]
         with atomic_path(out / "layout.npz") as tmp:
             with open(tmp, "wb") as handle:
-                np.savez_compressed(handle, **arrays)
+                # mypy checks the ** values against allow_pickle: bool too (no key here is allow_pickle).
+                np.savez_compressed(handle, **arrays)  # type: ignore[arg-type]
         summary = self.summary()
         write_text_atomic(out / "chambers.json", json.dumps(summary, indent=2) + "\n")
         if picture:
@@ -251,7 +256,7 @@ class ChamberLayout:
             plot_layout(self, out / "chambers.png")
 
     @classmethod
-    def load(cls, directory: str | os.PathLike[str]) -> "ChamberLayout":
+    def load(cls, directory: str | os.PathLike[str]) -> ChamberLayout:
         """Read a bundle written by :meth:`save`."""
         path = Path(directory) / "layout.npz"
         if not path.is_file():
@@ -320,7 +325,7 @@ def validate_inputs(rest_vertices: NDArray[np.float64], faces: NDArray[np.int64]
     faces = np.asarray(faces)
     validate_surface(rest, faces, rest_name)
     _check_one_shell(rest, faces, rest_name)
-    for k, (target, name) in enumerate(zip(targets, names)):
+    for k, (target, name) in enumerate(zip(targets, names, strict=True)):
         target = np.asarray(target)
         if target.shape != rest.shape:
             raise InputError(f"{name}: has {len(target)} vertices, but {rest_name} has {len(rest)}")
@@ -336,7 +341,7 @@ def validate_inputs(rest_vertices: NDArray[np.float64], faces: NDArray[np.int64]
         validate_surface(target, faces, name)
     # A surface that crosses itself has no inside; a target that does cannot be reached.
     check_no_self_intersection(rest, faces, rest_name)
-    for target, name in zip(targets, names):
+    for target, name in zip(targets, names, strict=True):
         check_no_self_intersection(np.asarray(target), faces, name)
 
 
@@ -407,7 +412,7 @@ def always_rigid_tets(rest: NDArray[np.float64], deformed: tuple[NDArray[np.floa
     face_graph = adjacency_matrix(triangle_adjacency(faces), len(faces))
     tet_rigid = np.ones(len(tets), dtype=bool)
     face_rigid = np.ones(len(faces), dtype=bool)
-    for k, (x, target) in enumerate(zip(deformed, surface_targets)):
+    for k, (x, target) in enumerate(zip(deformed, surface_targets, strict=True)):
         gradients = tet_deformation_gradients(rest, x, tets)
         labels = greedy_clusters(gradients, tet_graph, params.gradient_threshold, params.seed + k)
         tet_rigid &= rigid_cluster_mask(gradients, labels, params.rigid_threshold)
@@ -514,7 +519,8 @@ def _merge_touching_chambers(labels: NDArray[np.int64], volume: NDArray[np.float
     new_change = np.stack([np.bincount(compact, weights=change[:, k], minlength=merged)
                            for k in range(change.shape[1])], axis=1)
     new_gains = np.bincount(compact, weights=gains.astype(np.float64), minlength=merged) > 0
-    return out, new_volume, new_change, new_gains
+    # numpy's stub types bincount as intp, even with float weights.
+    return out, new_volume, new_change, new_gains  # type: ignore[return-value]
 
 
 def check_strain_directions(rest: NDArray[np.float64], targets: tuple[NDArray[np.float64], ...],
@@ -536,7 +542,7 @@ def check_strain_directions(rest: NDArray[np.float64], targets: tuple[NDArray[np
     return share
 
 
-def surface_params(params: ChamberParams):  # type: ignore[no-untyped-def]
+def surface_params(params: ChamberParams) -> SurfaceParams:
     from .surfaces import SurfaceParams
 
     return SurfaceParams(wall_thickness=params.wall_thickness, grid_spacing=params.grid_spacing,
@@ -572,8 +578,8 @@ def build_chamber_surfaces(tet_mesh: TetMesh, tet_label: NDArray[np.int64], oute
     if not kept:
         raise RefusedError(f"no inflating region is thick enough for a chamber with "
                            f"{params.wall_thickness * 1e3:g} mm walls; make the inflating regions larger")
-    surfaces = [contoured[i] for i in kept]
-    surfaces, clearance, _ = refine_thickness(surfaces, outer, sp)  # type: ignore[arg-type]
+    surfaces = [surface for surface in contoured if surface is not None]  # those of kept, in order
+    surfaces, clearance, _ = refine_thickness(surfaces, outer, sp)
     if clearance < params.wall_thickness * (1 - 1e-6):
         raise RefusedError(f"chambers: walls of {params.wall_thickness * 1e3:g} mm could not be reached "
                            f"(thinnest {clearance * 1e3:.2f} mm after refinement)")

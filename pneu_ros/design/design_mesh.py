@@ -111,7 +111,8 @@ class DesignMesh:
             arrays[f"target_{k}"] = t
         with atomic_path(d / "design_mesh.npz") as tmp:
             with open(tmp, "wb") as handle:
-                np.savez_compressed(handle, **arrays)
+                # mypy checks the ** values against allow_pickle: bool too (no key here is allow_pickle).
+                np.savez_compressed(handle, **arrays)  # type: ignore[arg-type]
         meta = {"target_names": list(self.target_names), "chamber_names": list(self.chamber_names),
                 "metrics": self.metrics}
         write_text_atomic(d / "design_mesh.json", json.dumps(_jsonable(meta), indent=2) + "\n")
@@ -119,7 +120,7 @@ class DesignMesh:
                        cell_data={"kind": self.tet_kind.astype(np.int64), "group": self.tet_group})
 
     @classmethod
-    def load(cls, directory: str | Path) -> "DesignMesh":
+    def load(cls, directory: str | Path) -> DesignMesh:
         """Read what :meth:`save` wrote; a missing or inconsistent bundle is an InputError."""
         d = Path(directory)
         npz, meta_path = d / "design_mesh.npz", d / "design_mesh.json"

@@ -33,7 +33,8 @@ import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -328,7 +329,8 @@ def build_frame(chamber_surfaces: Sequence[tuple[np.ndarray, np.ndarray]],
     deviations: list[float] = []
     t0 = time.perf_counter()
     surfaces: list[tuple[np.ndarray, np.ndarray, SurfaceField]] = []
-    for c, ((cv, cf), major, ev) in enumerate(zip(chamber_surfaces, strain_directions, strain_eigenvalues)):
+    per_chamber = zip(chamber_surfaces, strain_directions, strain_eigenvalues, strict=True)
+    for c, ((cv, cf), major, ev) in enumerate(per_chamber):
         cv = np.asarray(cv, dtype=np.float64)
         cf = np.asarray(cf, dtype=np.int64)
         major = np.asarray(major, dtype=np.float64)
@@ -543,7 +545,8 @@ def build_frame_from_layout(layout: Any, params: FrameParams = FrameParams()) ->
 def _assemble(chambers: list[ChamberField], walls: WallRules, params: FrameParams,
               timings: dict[str, float]) -> FrameStructure:
     node_surface, node_normal, node_chamber = [], [], []
-    edges, edge_family, edge_chamber, arc, angle, anisotropic, polylines = [], [], [], [], [], [], []
+    edges, edge_family, edge_chamber, arc, angle, anisotropic = [], [], [], [], [], []
+    polylines: list[np.ndarray] = []
     base = 0
     for c, ch in enumerate(chambers):
         lay = ch.layout

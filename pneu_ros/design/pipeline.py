@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..atomic import atomic_directory, write_text_atomic
+from ..atomic import atomic_directory, recover_before_reading, write_text_atomic
 from ..errors import InputError
 
 PIPELINE_JSON = "pipeline.json"
@@ -124,7 +124,7 @@ def target_names_from_paths(paths: Sequence[str | os.PathLike[str]]) -> list[str
 
 
 def read_design_inputs(rest_path: str | os.PathLike[str], target_paths: Sequence[str | os.PathLike[str]],
-                       units: str = "mm", log: Callable[[str], None] | None = None
+                       units: str = "mm", log: Callable[[str], object] | None = None
                        ) -> tuple[NDArray[np.float64], NDArray[np.int64], list[NDArray[np.float64]], list[str]]:
     """Read, clean and check the rest and target surfaces of ``pneu design``.
 
@@ -224,6 +224,9 @@ def run_design_pipeline(rest_vertices: NDArray[np.float64], faces: NDArray[np.in
         rest, faces, targets = working.vertices, working.faces, working.targets
         validate_inputs(rest, faces, targets, rest_name="the working surface",
                         target_names=[f"{name} (on the working surface)" for name in names])
+    # A run killed between its renames left the last result in .DIR.old: back in place first, or
+    # its finished stages would not be found and every stage would run again.
+    recover_before_reading(output)
     previous = _read_record(Path(output))["stages"]
 
     def finished(stage: str, staging: Path) -> bool:
@@ -336,6 +339,10 @@ def _remove_design_outputs(bundle: Path) -> None:
     from ..optimize.bundle import STRENGTH_PNG, VOLUME_CURVES_JSON
 
     _clear(bundle / FABRICATION_DIR)
+    # What a killed `pneu fabricate` left beside it (.fabrication.old, .fabrication.atom-*) describes
+    # the old design as well: the next fabricate's recovery would move it back.
+    for leftover in bundle.glob(f".{FABRICATION_DIR}.*"):
+        _clear(leftover)
     for path in [bundle / VOLUME_CURVES_JSON, bundle / STRENGTH_PNG, *bundle.glob("simulated_*.obj")]:
         path.unlink(missing_ok=True)
 

@@ -122,8 +122,8 @@ def rigid_cluster_mask(gradients: NDArray[np.float64], labels: NDArray[np.int64]
     n_clusters = int(labels.max()) + 1
     counts = np.bincount(labels, minlength=n_clusters).astype(np.float64)
     flat = gradients.reshape(len(gradients), 9)
-    mean = np.stack([np.bincount(labels, weights=flat[:, k], minlength=n_clusters) for k in range(9)], axis=1)
-    mean = (mean / counts[:, None]).reshape(n_clusters, 3, 3)
+    total = np.stack([np.bincount(labels, weights=flat[:, k], minlength=n_clusters) for k in range(9)], axis=1)
+    mean = (total / counts[:, None]).reshape(n_clusters, 3, 3)
     singular = np.linalg.svd(mean, compute_uv=False)
     with np.errstate(divide="ignore"):
         deviation = np.maximum(np.abs(1.0 / singular[:, -1] - 1.0), np.abs(singular[:, 0] - 1.0))

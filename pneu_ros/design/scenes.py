@@ -226,8 +226,8 @@ def _cube_grid(n: int) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     keys: list[NDArray[np.int64]] = []
     quads: list[NDArray[np.int64]] = []
     offset = 0
-    u, v = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
-    u, v = u.ravel(), v.ravel()
+    grid_u, grid_v = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
+    u, v = grid_u.ravel(), grid_v.ravel()
     for axis in range(3):
         for side in (0, n):
             lattice = np.zeros((len(u), 3), dtype=np.int64)
@@ -325,7 +325,8 @@ def _bend(u: NDArray[np.float64], v: NDArray[np.float64], z: NDArray[np.float64]
     return np.column_stack([new_u, v, new_z])
 
 
-def _cylinder(name: str, coarse: bool, radius: float, height: float) -> tuple[NDArray[np.float64], NDArray[np.int64], _Tube]:
+def _cylinder(name: str, coarse: bool, radius: float, height: float
+              ) -> tuple[NDArray[np.float64], NDArray[np.int64], _Tube]:
     tube = _tube_for_count(radius, height, _target_count(name, coarse))
     rest = np.column_stack([radius * tube.rho * np.cos(tube.theta), radius * tube.rho * np.sin(tube.theta),
                             height * tube.s])
@@ -487,7 +488,7 @@ def write_scene_surfaces(scene: Scene, directory: str | os.PathLike[str]) -> tup
     rest = d / "rest.obj"
     write_surface(rest, scene.rest_vertices, scene.faces, units="mm")
     targets = []
-    for name, target in zip(scene.target_names, scene.targets):
+    for name, target in zip(scene.target_names, scene.targets, strict=True):
         targets.append(d / f"target_{name}.obj")
         write_surface(targets[-1], target, scene.faces, units="mm")
     return rest, targets

@@ -288,7 +288,8 @@ def wall_clearance(chambers: list[Surface], outer: Surface) -> list[tuple[NDArra
     return out
 
 
-def refine_thickness(chambers: list[Surface], outer: Surface, params: SurfaceParams) -> tuple[list[Surface], float, int]:
+def refine_thickness(chambers: list[Surface], outer: Surface,
+                     params: SurfaceParams) -> tuple[list[Surface], float, int]:
     """Laplacian-deformation thickness refinement (paper Sec. 4.2, steps 1-3).
 
     Each violating vertex v at clearance l < t gets the soft target ``v + (t - l) d`` with d
@@ -311,7 +312,7 @@ def refine_thickness(chambers: list[Surface], outer: Surface, params: SurfacePar
         if worst >= t or iteration == params.max_refinement_iterations:
             return current, worst, iteration
         updated = []
-        for (vertices, faces), (clearance, direction) in zip(current, clearances):
+        for (vertices, faces), (clearance, direction) in zip(current, clearances, strict=True):
             violating = clearance < t
             if not violating.any():
                 updated.append((vertices, faces))

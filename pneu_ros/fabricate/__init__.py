@@ -14,8 +14,8 @@ from .split import CutPlane, split_surface, suggest_cut_planes
 
 __all__ = [
     "Channel", "ChannelParams", "CutPlane", "FabricateParams", "FabricationInput", "FabricationResult", "Material",
-    "Palette", "PartSurface", "Quantization", "channel_connects", "channel_is_open", "fabricate", "fabricate_bundle", "fabricate_params",
-    "fem_simulator", "load_fabrication_input", "load_palette",
+    "Palette", "PartSurface", "Quantization", "channel_connects", "channel_is_open", "fabricate", "fabricate_bundle",
+    "fabricate_params", "fem_simulator", "load_fabrication_input", "load_palette",
     "make_parts_manifold", "quantize_design", "route_channels", "split_surface", "suggest_cut_planes",
     "write_fabrication",
 ]

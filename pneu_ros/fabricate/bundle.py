@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..atomic import recover_before_reading
 from ..errors import ConvergenceError, InputError
 from .output import check_output_directory, write_fabrication
 from ..optimize.palette import Palette, load_palette
@@ -57,6 +58,7 @@ def load_fabrication_input(directory: str | os.PathLike[str], need_targets: bool
     from ..optimize.bundle import SIMULATION_NPZ, load_design_bundle
 
     d = Path(directory)
+    recover_before_reading(d)
     if not d.is_dir():
         raise InputError(f"{d}: no such directory")
     try:
@@ -96,7 +98,8 @@ def load_fabrication_input(directory: str | os.PathLike[str], need_targets: bool
         pressures=tuple(np.asarray(p, dtype=np.float64) for p in bundle.pressures) if targets else (),
         targets=targets, target_names=tuple(bundle.target_names) if targets else (),
         chamber_names=tuple(bundle.chamber_names), fixed=bundle.fixed if bundle.fixed.any() else None,
-        lame=bundle.lame, element=bundle.element, continuous_hausdorff=tuple(float(h) for h in hausdorff) if hausdorff else None,
+        lame=bundle.lame, element=bundle.element,
+        continuous_hausdorff=tuple(float(h) for h in hausdorff) if hausdorff else None,
         continuous_optimum_hausdorff=tuple(float(h) for h in optimum) if optimum else None,
         safety_factor=float(safety), supply_pressure=float(bound) if bound else None, name=d.resolve().name)
     return design, bundle
@@ -125,7 +128,7 @@ def bundle_simulator(bundle: Any, design: FabricationInput) -> Simulator:
         variant = dataclasses.replace(bundle, youngs_modulus=np.asarray(youngs_modulus, dtype=np.float64),
                                       poisson_ratio=np.asarray(poisson_ratio, dtype=np.float64))
         out = []
-        for name, pressures in zip(design.target_names, design.pressures):
+        for name, pressures in zip(design.target_names, design.pressures, strict=True):
             outer, _, converged = simulate_bundle(variant, pressures, whole_mesh=True)
             if not converged:
                 raise ConvergenceError(f"simulate: {name}: equilibrium did not converge")
@@ -139,7 +142,8 @@ def fabricate_bundle(bundle_dir: str | os.PathLike[str], output_dir: str | os.Pa
                      config: FabricateParams | Mapping[str, Any] | None = None,
                      progress: Callable[[str], None] | None = None, *,
                      palette: Palette | str | os.PathLike[str] | None = None,
-                     ports: Mapping[int | str, Any] | None = None, pictures: bool = True) -> FabricationResult:
+                     ports: Mapping[int, Any] | Mapping[str, Any] | Mapping[int | str, Any] | None = None,
+                     pictures: bool = True) -> FabricationResult:
     """Fabricate a ``pneu design`` directory into ``output_dir`` (default ``bundle_dir/fabrication``).
 
     The output directory is written as a whole (atomically) and replaces an earlier one.

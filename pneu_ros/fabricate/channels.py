@@ -145,7 +145,7 @@ def resample_polyline(polyline: NDArray[np.float64], spacing: float) -> NDArray[
     """Points ``(k, 3)`` along the polyline, its corners included, at most ``spacing`` m apart."""
     line = np.asarray(polyline, dtype=np.float64)
     out = [line[:1]]
-    for a, b in zip(line[:-1], line[1:]):
+    for a, b in zip(line[:-1], line[1:], strict=True):
         n = max(1, int(np.ceil(np.linalg.norm(b - a) / spacing)))
         t = np.arange(1, n + 1)[:, None] / n
         out.append(a + t * (b - a))
@@ -272,7 +272,8 @@ def route_channels(mesh: TetMesh, youngs_modulus: ArrayLike, tet_kind: ArrayLike
             raise RefusedError(f"channels: chamber {c} has no admissible {'wall' if len(sources) == 0 else 'exit'} "
                                f"tets (other chambers or channels are too close)")
         ok = allowed[rows] & allowed[cols]
-        weight = np.linalg.norm(centroid[rows[ok]] - centroid[cols[ok]], axis=1) * 0.5 * (cost[rows[ok]] + cost[cols[ok]])
+        step_length = np.linalg.norm(centroid[rows[ok]] - centroid[cols[ok]], axis=1)
+        weight = step_length * 0.5 * (cost[rows[ok]] + cost[cols[ok]])
         graph = coo_matrix((np.maximum(weight, 1e-15), (rows[ok], cols[ok])), shape=(mesh.n_tets, mesh.n_tets)).tocsr()
         distance, predecessors, _ = dijkstra(graph, directed=False, indices=sources, min_only=True,
                                              return_predecessors=True)

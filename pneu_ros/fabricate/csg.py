@@ -15,16 +15,21 @@ Coordinates: manifold3d works in mm here (``SCALE`` = 1e3 per m), so that its to
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import RefusedError
 
+if TYPE_CHECKING:
+    # The functions import it when called; it has no py.typed, so mypy sees its classes as Any.
+    import manifold3d
+
 SCALE = 1.0e3  # mm per m
 
 
-def to_manifold(vertices: NDArray[np.float64], faces: NDArray[np.int64], what: str):  # type: ignore[no-untyped-def]
+def to_manifold(vertices: NDArray[np.float64], faces: NDArray[np.int64], what: str) -> manifold3d.Manifold:
     """A manifold3d solid (mm) from a closed, outward-oriented surface in m.
 
     Raises:
@@ -42,14 +47,15 @@ def to_manifold(vertices: NDArray[np.float64], faces: NDArray[np.int64], what: s
     return solid
 
 
-def from_manifold(solid) -> tuple[NDArray[np.float64], NDArray[np.int64]]:  # type: ignore[no-untyped-def]
+def from_manifold(solid: manifold3d.Manifold) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """``(vertices (n, 3) m, faces (f, 3) int64)`` of a manifold3d solid (mm)."""
     mesh = solid.to_mesh64()
     return (np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3] / SCALE,
             np.asarray(mesh.tri_verts, dtype=np.int64).reshape(-1, 3))
 
 
-def channel_solid(centerlines: Sequence[NDArray[np.float64]], radius: float, segments: int = 24):  # type: ignore[no-untyped-def]
+def channel_solid(centerlines: Sequence[NDArray[np.float64]], radius: float,
+                  segments: int = 24) -> manifold3d.Manifold:
     """The union of the channels' capsule chains (mm): points within ``radius`` m of each centre line."""
     import manifold3d
 
@@ -57,14 +63,14 @@ def channel_solid(centerlines: Sequence[NDArray[np.float64]], radius: float, seg
     for line in centerlines:
         spheres = [manifold3d.Manifold.sphere(radius * SCALE, segments).translate(tuple(float(c) for c in p * SCALE))
                    for p in np.asarray(line, dtype=np.float64)]
-        pieces += [manifold3d.Manifold.batch_hull([a, b]) for a, b in zip(spheres[:-1], spheres[1:])]
+        pieces += [manifold3d.Manifold.batch_hull([a, b]) for a, b in zip(spheres[:-1], spheres[1:], strict=True)]
     if not pieces:
         return manifold3d.Manifold()
     return manifold3d.Manifold.batch_boolean(pieces, manifold3d.OpType.Add)
 
 
 def object_solid(vertices: NDArray[np.float64], outer_faces: NDArray[np.int64],
-                 chamber_faces: Sequence[NDArray[np.int64]]):  # type: ignore[no-untyped-def]
+                 chamber_faces: Sequence[NDArray[np.int64]]) -> manifold3d.Manifold:
     """The object (mm): inside the outer surface, outside every chamber (input surfaces, not tets)."""
     import manifold3d
 

@@ -65,7 +65,7 @@ def write_3mf(path: str | os.PathLike[str], parts: Sequence[tuple[str, NDArray[n
              "<resources>", '<basematerials id="1">']
     lines += [f'<base name="{escape(name)}" displaycolor="{_hex_color(rgb)}"/>' for name, rgb in materials]
     lines.append("</basematerials>")
-    for k, ((name, vertices, faces), material) in enumerate(zip(parts, part_material)):
+    for k, ((name, vertices, faces), material) in enumerate(zip(parts, part_material, strict=True)):
         v = np.asarray(vertices, dtype=np.float64) / scale
         f = np.asarray(faces, dtype=np.int64)
         lines.append(f'<object id="{k + 2}" name="{escape(name)}" type="model" pid="1" pindex="{int(material)}">')
@@ -92,12 +92,13 @@ def read_3mf(path: str | os.PathLike[str]) -> list[dict[str, object]]:
     with zipfile.ZipFile(Path(path)) as package:
         root = ElementTree.fromstring(package.read("3D/3dmodel.model"))
     bases = [b.get("name") for b in root.findall("m:resources/m:basematerials/m:base", ns)]
-    objects = []
+    objects: list[dict[str, object]] = []
     for obj in root.findall("m:resources/m:object", ns):
-        vertices = np.array([[float(v.get(a)) for a in "xyz"] for v in obj.findall("m:mesh/m:vertices/m:vertex", ns)])
-        faces = np.array([[int(t.get(a)) for a in ("v1", "v2", "v3")]
+        vertices = np.array([[float(v.attrib[a]) for a in "xyz"]
+                             for v in obj.findall("m:mesh/m:vertices/m:vertex", ns)])
+        faces = np.array([[int(t.attrib[a]) for a in ("v1", "v2", "v3")]
                           for t in obj.findall("m:mesh/m:triangles/m:triangle", ns)], dtype=np.int64)
-        objects.append({"name": obj.get("name"), "material": bases[int(obj.get("pindex"))],
+        objects.append({"name": obj.get("name"), "material": bases[int(obj.attrib["pindex"])],
                         "vertices": vertices, "faces": faces})
     return objects
 

@@ -68,7 +68,7 @@ def _write_into(directory: Path, result: Any, design: Any, dpi: int, pictures: b
         "channel": channel_of_tet})
     files.append("print_mesh.vtu")
 
-    for index, (key, piece) in enumerate(result.pieces.items()):
+    for index, (_key, piece) in enumerate(result.pieces.items()):
         materials = sorted(piece)
         for k in materials:
             name = f"split/piece_{index}/{part_names[k]}.stl"
@@ -101,7 +101,8 @@ def _write_into(directory: Path, result: Any, design: Any, dpi: int, pictures: b
         "groups": {"continuous_E": result.quantization.group_continuous,
                    "material": result.quantization.group_material,
                    "printed_E": np.where(result.quantization.group_material >= 0,
-                                         palette.youngs_moduli[np.maximum(result.quantization.group_material, 0)], np.nan)},
+                                         palette.youngs_moduli[np.maximum(result.quantization.group_material, 0)],
+                                         np.nan)},
         "parts": {palette.materials[k].name: {"file": f"parts/{part_names[k]}.stl", "faces": len(s.faces),
                                                "volume_m3": s.volume, "split_vertices": s.n_split_vertices}
                   for k, s in sorted(result.parts.items())},
@@ -121,7 +122,8 @@ def _write_into(directory: Path, result: Any, design: Any, dpi: int, pictures: b
         "headlines": report.headlines(result, design),
         "strength": None if result.strength is None else result.strength.to_json(),
         "supply": supply_summary(design),
-        "base_materials_Pa": result.base_materials, "volumes_m3": result.volumes, "checks": result.checks, "all_checks_pass": result.all_checks_pass,
+        "base_materials_Pa": result.base_materials, "volumes_m3": result.volumes, "checks": result.checks,
+        "all_checks_pass": result.all_checks_pass,
         "timings_s": result.timings,
     }
     files += ["fabrication.json", "report.md"]

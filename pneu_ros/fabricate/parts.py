@@ -70,7 +70,8 @@ class PartSurface:
         return float(np.einsum("fi,fi->", v[:, 0], np.cross(v[:, 1], v[:, 2])) / 6.0)
 
 
-def triangles_intersect(first: NDArray[np.float64], second: NDArray[np.float64], eps: float = 1e-9) -> NDArray[np.bool_]:
+def triangles_intersect(first: NDArray[np.float64], second: NDArray[np.float64],
+                        eps: float = 1e-9) -> NDArray[np.bool_]:
     """``(k,) bool``: does triangle ``first[i] (3, 3)`` cross triangle ``second[i]``?
 
     True when an edge of either triangle passes through the interior of the other
@@ -189,13 +190,12 @@ def extract_part_surface(vertices: NDArray[np.float64], tets: NDArray[np.int64],
     order = manifold[np.argsort(edge_id[manifold], kind="stable")]
     partner[order[0::2]] = order[1::2]
     partner[order[1::2]] = order[0::2]
-    for half in np.flatnonzero(half_count > 2):
-        face = half // 3
-        a, b = int(heads.ravel()[half]), int(tails.ravel()[half])
-        slot = int(slots[face])
+    for crowded_half in np.flatnonzero(half_count > 2):
+        a, b = int(heads.ravel()[crowded_half]), int(tails.ravel()[crowded_half])
+        slot = int(slots[crowded_half // 3])
         target = slot_to_face[_walk_partner(slot // 4, slot % 4, a, b, tets, neighbors, in_set)]
         edges_of_target = np.flatnonzero((heads[target] == b) & (tails[target] == a))
-        partner[half] = 3 * target + int(edges_of_target[0])
+        partner[crowded_half] = 3 * target + int(edges_of_target[0])
 
     # Corner graph: the corners of the two end vertices of paired half-edges are the same vertex.
     half = np.arange(3 * n_faces)
@@ -249,7 +249,7 @@ def _kernel_direction(normals: NDArray[np.float64], first: NDArray[np.float64], 
         n = np.linalg.norm(d)
         if n > 0 and np.max(normals @ (d / n)) <= -margin:
             return d / n
-    d = first / max(np.linalg.norm(first), 1e-300)
+    d = first / max(float(np.linalg.norm(first)), 1e-300)
     for _ in range(iterations):
         worst = int(np.argmax(normals @ d))
         if normals[worst] @ d <= -margin:
@@ -323,12 +323,12 @@ def _separate_copies(new_vertices: NDArray[np.float64], new_faces: NDArray[np.in
         if not groups:
             return np.zeros(0, dtype=bool)
         a_list, b_list, g_list = [], [], []
-        for g, (copy, others) in enumerate(groups):
+        for group, (copy, others) in enumerate(groups):
             mine = faces_of[copy]
             theirs = np.unique(np.concatenate([faces_of[o] for o in others]))
             a_list.append(np.repeat(mine, len(theirs)))
             b_list.append(np.tile(theirs, len(mine)))
-            g_list.append(np.full(len(mine) * len(theirs), g))
+            g_list.append(np.full(len(mine) * len(theirs), group))
         a, b, g = np.concatenate(a_list), np.concatenate(b_list), np.concatenate(g_list)
         disjoint = ~np.any(new_faces[a][:, :, None] == new_faces[b][:, None, :], axis=(1, 2))
         a, b, g = a[disjoint], b[disjoint], g[disjoint]
@@ -337,17 +337,17 @@ def _separate_copies(new_vertices: NDArray[np.float64], new_faces: NDArray[np.in
 
     groups = [(c, [o for o in copies if o != c]) for copies in copies_of.values() for c in copies]
     unresolved = []
-    for c, others in [group for group, crosses in zip(groups, crossing(groups)) if crosses]:
-        if not crossing([(c, others)])[0]:
+    for crossed, others in [group for group, crosses in zip(groups, crossing(groups), strict=True) if crosses]:
+        if not crossing([(crossed, others)])[0]:
             continue
-        origin = vertices[source[c]]
-        for target in vertices[tets[face_tet[faces_of[c]]]].mean(axis=1):
+        origin = vertices[source[crossed]]
+        for target in vertices[tets[face_tet[faces_of[crossed]]]].mean(axis=1):
             offset = target - origin
-            new_vertices[c] = origin + offset / np.linalg.norm(offset) * step[c]
-            if not crossing([(c, others)])[0]:
+            new_vertices[crossed] = origin + offset / np.linalg.norm(offset) * step[crossed]
+            if not crossing([(crossed, others)])[0]:
                 break
         else:
-            unresolved.append(int(source[c]))
+            unresolved.append(int(source[crossed]))
     return np.unique(np.array(unresolved, dtype=np.int64))
 
 
@@ -374,6 +374,8 @@ def _fans(simplex: NDArray[np.int64], tets: NDArray[np.int64], neighbors: NDArra
     for vertex in np.asarray(simplex).reshape(-1):
         at = tet_of[starts[int(vertex)]:starts[int(vertex) + 1]]
         candidates = at if candidates is None else np.intersect1d(candidates, at)
+    if candidates is None:
+        raise ValueError("_fans: the simplex has no vertex")
     around = np.unique(candidates[in_set[candidates]])
     if len(around) < 2:
         return [around]

@@ -152,7 +152,7 @@ class FabricationInput:
         if len(self.pressures) != len(self.targets):
             raise InputError(f"pressures: {len(self.pressures)} lists, but {len(self.targets)} targets")
         n_outer = int(np.asarray(self.outer_faces).max()) + 1
-        for j, (p, t) in enumerate(zip(self.pressures, self.targets)):
+        for j, (p, t) in enumerate(zip(self.pressures, self.targets, strict=True)):
             if np.asarray(p).reshape(-1).shape != (len(self.chamber_faces),):
                 raise InputError(f"pressures[{j}]: expected {len(self.chamber_faces)} values (one per chamber), "
                                  f"got {np.asarray(p).size}")
@@ -288,7 +288,7 @@ def _hausdorff(design: FabricationInput, simulated: Sequence[NDArray[np.float64]
     return tuple(hausdorff_distance(x[:n_outer], faces, np.asarray(t)[:n_outer], faces,
                                     n_samples=params.hausdorff_samples, seed=params.seed,
                                     relative_to=bbox_diagonal(np.asarray(t)[:n_outer]))
-                 for x, t in zip(simulated, design.targets))
+                 for x, t in zip(simulated, design.targets, strict=True))
 
 
 def _wall_thickness(design: FabricationInput, channels: Sequence[Channel]) -> tuple[float, dict[str, float]]:

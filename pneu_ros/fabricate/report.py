@@ -78,10 +78,11 @@ def _section_plane(result: Any, design: Any) -> tuple[NDArray[np.float64], float
         line = result.channels[0].centerline
         direction = line[-1] - line[0]
         normal = np.cross(direction, [0.0, 0.0, 1.0])
-        if np.linalg.norm(normal) < 1e-9 * max(np.linalg.norm(direction), 1e-300):
+        if np.linalg.norm(normal) < 1e-9 * max(float(np.linalg.norm(direction)), 1e-300):
             normal = np.cross(direction, [1.0, 0.0, 0.0])
         normal /= np.linalg.norm(normal)
-        return normal, float(normal @ line[0]), f"through the channel of {design.chamber_names[result.channels[0].chamber]}"
+        channel_chamber = design.chamber_names[result.channels[0].chamber]
+        return normal, float(normal @ line[0]), f"through the channel of {channel_chamber}"
     if result.planes:
         return np.array(result.planes[0].normal), float(result.planes[0].offset), "through cut plane 1"
     return np.array([0.0, 0.0, 1.0]), float(np.mean(design.mesh.vertices[:, 2])), "at mid height"
@@ -218,7 +219,8 @@ def printed_differs(result: Any) -> bool:
     """Was the printed design simulated apart from the quantized one (its moduli differ)?"""
     if result.hausdorff_printed is None or not result.simulated_printed:
         return False
-    return any(not np.array_equal(a, b) for a, b in zip(result.simulated_printed, result.simulated_quantized))
+    return any(not np.array_equal(a, b)
+               for a, b in zip(result.simulated_printed, result.simulated_quantized, strict=True))
 
 
 def draw_split_plan(path: Path, result: Any, design: Any, dpi: int) -> None:
@@ -234,7 +236,8 @@ def draw_split_plan(path: Path, result: Any, design: Any, dpi: int) -> None:
     diagonal = float(np.linalg.norm(np.ptp(design.mesh.vertices, axis=0))) * 1e3
     points = []
     for key, piece in result.pieces.items():
-        shift = sum(0.18 * diagonal * sign * np.array(plane.normal) for sign, plane in zip(key, result.planes))
+        shift = sum(0.18 * diagonal * sign * np.array(plane.normal)
+                    for sign, plane in zip(key, result.planes, strict=True))
         for material, (vertices, faces) in piece.items():
             v = vertices * 1e3 + shift
             soft = material == palette.soft_index
@@ -256,8 +259,8 @@ def headlines(result: Any, design: Any) -> list[str]:
     lines = []
     supply = supply_summary(design)
     if supply["supply_pressure_Pa"] is None:
-        lines.append(f"supply: the design had no pressure bound; it asks up to {supply['highest_pressure_Pa'] / 1e3:.1f} "
-                     "kPa gauge (check your regulator)")
+        lines.append("supply: the design had no pressure bound; it asks up to "
+                     f"{supply['highest_pressure_Pa'] / 1e3:.1f} kPa gauge (check your regulator)")
     else:
         verdict = "within" if supply["within"] else "ABOVE"
         lines.append(f"supply: every pressure {verdict} the supply {supply['supply_pressure_Pa'] / 1e3:.1f} kPa gauge "
@@ -267,8 +270,10 @@ def headlines(result: Any, design: Any) -> list[str]:
     optimum = design.continuous_optimum_hausdorff or design.continuous_hausdorff
     printed = result.hausdorff_printed or result.hausdorff_quantized
     if optimum and printed:
-        ratio = max(p / max(o, 1e-300) for p, o in zip(printed, optimum))
-        lines.append(f"printed Hausdorff {', '.join(f'{h:.2e}' for h in printed)}: {ratio:.2f}x the continuous optimum's "
+        # The optimizer's record in design.json may list fewer targets (as in the table below).
+        ratio = max(p / max(o, 1e-300) for p, o in zip(printed, optimum, strict=False))
+        lines.append(f"printed Hausdorff {', '.join(f'{h:.2e}' for h in printed)}: "
+                     f"{ratio:.2f}x the continuous optimum's "
                      f"{', '.join(f'{h:.2e}' for h in optimum)} (target 1.25x)")
     return lines
 
@@ -283,7 +288,8 @@ def summary_markdown(result: Any, design: Any, files: Sequence[str]) -> str:
               f"{len(design.chamber_faces)} chamber(s), {len(design.targets)} target(s). **{status}.**", ""]
     lines += [f"- {line}" for line in headlines(result, design)] + [""]
     lines += ["![materials](materials.png)", ""]
-    lines += ["## Materials printed", "", "| material | Shore | E (MPa) | ν | tets | volume (mm³) |", "|---|---|---|---|---|---|"]
+    lines += ["## Materials printed", "", "| material | Shore | E (MPa) | ν | tets | volume (mm³) |",
+              "|---|---|---|---|---|---|"]
     volumes = np.bincount(np.maximum(result.label, 0), weights=np.where(result.label >= 0, design.mesh.volumes, 0.0),
                           minlength=len(palette.materials))
     counts = np.bincount(np.maximum(result.label, 0), weights=(result.label >= 0).astype(float),
@@ -302,7 +308,8 @@ def summary_markdown(result: Any, design: Any, files: Sequence[str]) -> str:
     if np.any(used):
         ratio = np.abs(np.log(palette.youngs_moduli[q.group_material[used]] / q.group_continuous[used]))
         lines += [f"Frame groups: {int(used.sum())}, quantized to the nearest palette entry in log E; "
-                  f"largest change factor {float(np.exp(ratio.max())):.2f}×, median {float(np.exp(np.median(ratio))):.2f}×.", ""]
+                  f"largest change factor {float(np.exp(ratio.max())):.2f}×, "
+                  f"median {float(np.exp(np.median(ratio))):.2f}×.", ""]
     if result.reassigned_tets:
         lines += [f"{result.reassigned_tets} tet(s) changed material so that every part is a 2-manifold.", ""]
     lines += ["## Shape error (Hausdorff distance / target bounding-box diagonal)", ""]
@@ -315,25 +322,30 @@ def summary_markdown(result: Any, design: Any, files: Sequence[str]) -> str:
         for j, name in enumerate(design.target_names):
             reported = (f"{design.continuous_hausdorff[j]:.3e}" if design.continuous_hausdorff is not None
                         and j < len(design.continuous_hausdorff) else "–")
+            printed_cell = f"{printed[j]:.3e}" if printed is not None else "–"
             lines.append(f"| {name} | {result.hausdorff_continuous[j]:.3e} | {result.hausdorff_quantized[j]:.3e} | "
-                         f"{printed[j]:.3e} | {reported} |" if printed is not None else
-                         f"| {name} | {result.hausdorff_continuous[j]:.3e} | {result.hausdorff_quantized[j]:.3e} | – | {reported} |")
+                         f"{printed_cell} | {reported} |")
         lines += ["", "Continuous: the optimized moduli. Quantized: every frame group at its nearest palette "
                   "material (log E), soft and always-rigid tets at the design's moduli, so the column shows "
                   "what quantizing alone does. Printed: every tet at its palette modulus "
-                  + ("(the same as quantized: the design's base moduli are the palette's)." if not printed_differs(result)
+                  + ("(the same as quantized: the design's base moduli are the palette's)."
+                     if not printed_differs(result)
                      else "(differs because the design's base moduli are not the palette's; see the notes above)."),
                   "Same pressures in all three; channels are not simulated.", "",
                   "![error map](error_map.png)", ""]
     if result.strength is not None:
-        lines += ["## Strength", "", f"Per target and printed material, the largest principal stretch and Cauchy stress "
+        lines += ["## Strength", "",
+                  f"Per target and printed material, the largest principal stretch and Cauchy stress "
                   f"of the printed design's simulation, and the safety factor they leave to the material's "
-                  f"approximate data-sheet limits (`config/materials.yaml`); required: {result.strength.safety_factor:g}.",
+                  f"approximate data-sheet limits (`config/materials.yaml`); "
+                  f"required: {result.strength.safety_factor:g}.",
                   ""] + result.strength.markdown_table() + ["", "![strength](strength.png)", ""]
-    lines += ["## Air channels", "", f"Radius {1e3 * result.channels[0].radius:g} mm, routed automatically (shortest path "
+    lines += ["## Air channels", "",
+              f"Radius {1e3 * result.channels[0].radius:g} mm, routed automatically (shortest path "
               "through stiff material, avoiding the frame and other chambers) and cut exactly from every "
               "part: the channel is every point within the radius of its centre line.", "",
-              "| chamber | port (mm) | length (mm) | material removed (mm³) | frame tets crossed | open (centre line in air) |",
+              "| chamber | port (mm) | length (mm) | material removed (mm³) | frame tets crossed "
+              "| open (centre line in air) |",
               "|---|---|---|---|---|---|"]
     connects = result.checks["channels_connect"]["chambers"]
     for ch in result.channels:
@@ -366,8 +378,9 @@ def _short(value: dict[str, Any]) -> str:
         if isinstance(v, float):
             parts.append(f"{k} {v:.3g}")
         elif isinstance(v, dict):
-            parts.append(f"{k}: " + ", ".join(f"{name} {'yes' if ok else 'no'}" if isinstance(ok, bool) else f"{name} {ok}"
-                                              for name, ok in v.items()))
+            entries = ", ".join(f"{name} {'yes' if ok else 'no'}" if isinstance(ok, bool) else f"{name} {ok}"
+                                for name, ok in v.items())
+            parts.append(f"{k}: " + entries)
         elif isinstance(v, list):
             parts.append(f"{k} " + ", ".join(f"{x:.3g}" for x in v))
         else:

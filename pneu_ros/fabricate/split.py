@@ -103,12 +103,12 @@ def surface_section_area(vertices: NDArray[np.float64], faces: NDArray[np.int64]
     if not np.any(crossed):
         return 0.0
     tri, s = tri[crossed], s[crossed]
-    points = []
+    edge_points = []
     for i, j in ((0, 1), (1, 2), (2, 0)):
         valid = (s[:, i] < 0) != (s[:, j] < 0)
         t = np.where(valid, s[:, i] / np.where(valid, s[:, i] - s[:, j], 1.0), np.nan)
-        points.append(tri[:, i] + t[:, None] * (tri[:, j] - tri[:, i]))
-    points = np.stack(points, axis=1)
+        edge_points.append(tri[:, i] + t[:, None] * (tri[:, j] - tri[:, i]))
+    points = np.stack(edge_points, axis=1)
     has = ~np.isnan(points[..., 0])
     # Each crossed triangle has exactly two cut edges; take them in order.
     first = np.argmax(has, axis=1)
@@ -162,7 +162,7 @@ def suggest_cut_planes(mesh: TetMesh, stiffness: ArrayLike, chamber_faces: Seque
         if total <= 0:
             continue
         score = (float(chamber_areas.sum()) + float(np.sum(areas * s[tets]))) / total
-        scored.append(CutPlane(normal=tuple(float(c) for c in n), offset=offset, score=score,
+        scored.append(CutPlane(normal=(float(n[0]), float(n[1]), float(n[2])), offset=offset, score=score,
                                chamber_area=float(chamber_areas.sum()), material_area=material,
                                opens_chambers=tuple(int(k) for k in np.flatnonzero(chamber_areas > 0))))
     chosen: list[CutPlane] = []
@@ -196,7 +196,7 @@ def split_surface(vertices: NDArray[np.float64], faces: NDArray[np.int64], plane
                                                   np.ascontiguousarray(faces, dtype=np.uint64)))
     if solid.status() != manifold3d.Error.NoError:
         raise RefusedError(f"split plan: manifold3d refuses a print surface ({solid.status()})")
-    pieces: dict[tuple[int, ...], object] = {(): solid}
+    pieces: dict[tuple[int, ...], manifold3d.Manifold] = {(): solid}
     for plane in planes:
         nxt = {}
         for key, piece in pieces.items():

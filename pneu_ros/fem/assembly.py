@@ -57,12 +57,12 @@ class SparsePattern:
         if len(chosen) != len(sets):
             raise ValueError(f"SparsePattern: {len(chosen)} pair overrides for {len(sets)} element sets")
         self.pairs = [local_pairs(e.shape[1], upper) if c is None else (np.asarray(c[0]), np.asarray(c[1]))
-                      for e, c in zip(sets, chosen)]
-        node_a = [e[:, a] for e, (a, _) in zip(sets, self.pairs)]  # (k, n_pairs)
-        node_b = [e[:, b] for e, (_, b) in zip(sets, self.pairs)]
+                      for e, c in zip(sets, chosen, strict=True)]
+        node_a = [e[:, a] for e, (a, _) in zip(sets, self.pairs, strict=True)]  # (k, n_pairs)
+        node_b = [e[:, b] for e, (_, b) in zip(sets, self.pairs, strict=True)]
         if upper:
-            rows = [np.minimum(a, b) for a, b in zip(node_a, node_b)]
-            cols = [np.maximum(a, b) for a, b in zip(node_a, node_b)]
+            rows = [np.minimum(a, b) for a, b in zip(node_a, node_b, strict=True)]
+            cols = [np.maximum(a, b) for a, b in zip(node_a, node_b, strict=True)]
         else:
             rows, cols = node_a, node_b
         all_rows = np.concatenate([r.ravel() for r in rows] + [np.arange(n)])  # diagonal kept for shifts
@@ -93,15 +93,17 @@ class SparsePattern:
         # row is the pair's b) takes (k, i) instead.
         self.scatter: list[NDArray[np.int64]] = []
         offset = 0
-        for e, r, a_nodes, b_nodes in zip(sets, rows, node_a, node_b):
+        for r, a_nodes, b_nodes in zip(rows, node_a, node_b, strict=True):
             k, n_pairs = r.shape
             pair_block = block_of_pair[offset: offset + k * n_pairs].reshape(k, n_pairs)
             offset += k * n_pairs
             base = row_start[r] + 3 * block_rank[pair_block]  # (k, n_pairs)
             stride = 3 * counts[r]  # (k, n_pairs)
             transposed = ((a_nodes > b_nodes) & upper)[:, :, None, None]
-            straight = base[:, :, None, None] + i3[None, None, :, None] * stride[:, :, None, None] + i3[None, None, None, :]
-            swapped = base[:, :, None, None] + i3[None, None, None, :] * stride[:, :, None, None] + i3[None, None, :, None]
+            straight = (base[:, :, None, None] + i3[None, None, :, None] * stride[:, :, None, None]
+                        + i3[None, None, None, :])
+            swapped = (base[:, :, None, None] + i3[None, None, None, :] * stride[:, :, None, None]
+                       + i3[None, None, :, None])
             scatter = np.where(transposed, swapped, straight)
             # Stored element-last ("structure of arrays"): kernels vectorize best with the
             # element axis innermost, and assemble() reads local blocks in this order.
@@ -117,14 +119,16 @@ class SparsePattern:
 
         Passing a transposed view of an element-last array avoids any copy.
         """
-        data = None
-        for scatter, values in zip(self.scatter, local):
+        data: NDArray[np.float64] | None = None
+        for scatter, values in zip(self.scatter, local, strict=True):
             if values is None:
                 continue
             values = np.asarray(values)
             values = values.reshape(values.shape[0], -1, 3, 3)
             weights = np.moveaxis(values, 0, -1).reshape(-1)
-            part = np.bincount(scatter, weights=weights, minlength=self.nnz)
+            # numpy's stub types bincount as intp, even with float weights.
+            part: NDArray[np.float64] = np.bincount(  # type: ignore[assignment]
+                scatter, weights=weights, minlength=self.nnz)
             data = part if data is None else data + part
         return np.zeros(self.nnz) if data is None else data
 

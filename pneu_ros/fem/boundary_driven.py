@@ -112,7 +112,7 @@ def untangle(model: ElasticModel, x: NDArray[np.float64], free_vertices: NDArray
     allowed[free_vertices] = True
     weights_all = model.rest_volumes / model.rest_volumes.mean()
     current = x.copy()
-    rings = UNTANGLE_RINGS
+    rings: int | None = UNTANGLE_RINGS
     for _ in range(rounds):
         det = model.det_f(current)
         sigma_min = float(det.min())
@@ -139,24 +139,27 @@ def untangle(model: ElasticModel, x: NDArray[np.float64], free_vertices: NDArray
         local_slot = slot[local_dofs]
         base = current.reshape(-1).copy()
 
+        # B023: objective is minimized right below, within this round, so the loop variables it
+        # reads are this round's.
         def objective(free: NDArray[np.float64]) -> tuple[float, NDArray[np.float64]]:
-            flat = base.copy()
-            flat[dofs] = free
-            corners = flat.reshape(-1, 3)[local_tets]
-            f = np.matmul(corners.transpose(0, 2, 1), shape_gradients)
+            flat = base.copy()  # noqa: B023
+            flat[dofs] = free  # noqa: B023
+            corners = flat.reshape(-1, 3)[local_tets]  # noqa: B023
+            f = np.matmul(corners.transpose(0, 2, 1), shape_gradients)  # noqa: B023
             sigma = _det3(f)
-            root = np.sqrt(sigma**2 + 4.0 * delta2)
+            root = np.sqrt(sigma**2 + 4.0 * delta2)  # noqa: B023
             # h = (sigma + root) / 2, written without the cancellation at sigma << 0 (where it
             # would round to 0 and the energy to inf during L-BFGS's trial steps).
-            h = np.where(sigma >= 0, 0.5 * (sigma + root), 2.0 * delta2 / (root - sigma))
+            h = np.where(sigma >= 0, 0.5 * (sigma + root), 2.0 * delta2 / (root - sigma))  # noqa: B023
             norm2 = np.einsum("tij,tij->t", f, f)
             eta = norm2 / (3.0 * h ** (2.0 / 3.0))
             dh = h / root
             d_eta = (2.0 * f / (3.0 * h[:, None, None] ** (2.0 / 3.0))
                      - ((2.0 / 9.0) * norm2 * dh / h ** (5.0 / 3.0))[:, None, None] * _cofactor(f))
-            element = weights[:, None, None] * np.matmul(shape_gradients, d_eta.transpose(0, 2, 1))
-            gradient = np.bincount(local_slot, weights=element.ravel(), minlength=len(dofs) + 1)[:-1]
-            return float(np.sum(weights * eta)), gradient
+            element = weights[:, None, None] * np.matmul(shape_gradients, d_eta.transpose(0, 2, 1))  # noqa: B023
+            gradient = np.bincount(local_slot, weights=element.ravel(), minlength=len(dofs) + 1)[:-1]  # noqa: B023
+            # numpy's stub types bincount as intp, even with float weights.
+            return float(np.sum(weights * eta)), gradient  # type: ignore[return-value]  # noqa: B023
 
         result = minimize(objective, base[dofs], jac=True, method="L-BFGS-B",
                           options={"maxiter": 2000, "gtol": 1e-12, "ftol": 1e-14})
@@ -195,7 +198,7 @@ class BoundaryDrivenSolver:
         # nearly flat patches of the surface, and a target that makes the patch slightly concave
         # flips them, which no interior vertex can undo (splitting one at its centroid does not
         # help either: the four children's signed volumes add up to the parent's).
-        self.prescribed_tets = fixed[model.mesh.tets].all(axis=1)
+        self.prescribed_tets: NDArray[np.bool_] = np.all(fixed[model.mesh.tets], axis=1)
         if self.prescribed_tets.any():
             model = model.restricted_to(~self.prescribed_tets)
         self.model = model
@@ -244,7 +247,8 @@ class BoundaryDrivenSolver:
         rest = model.mesh.vertices
         x = rest.copy()
         steps = max(params.load_steps, 8)
-        iterations, history = 0, []
+        iterations = 0
+        history: list[float] = []
         result = None
         for step in range(1, steps + 1):
             trial = x.copy()

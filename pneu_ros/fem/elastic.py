@@ -58,7 +58,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 from collections.abc import Sequence
-from typing import Literal, Self
+from typing import Literal, Protocol, Self
 
 import numpy as np
 import scipy.sparse as sp
@@ -242,6 +242,16 @@ class _Evaluation:
     compliance: NDArray[np.float64] | None = None  # c_a, m^3/Pa (nodal element)
 
 
+class ModelNodes(Protocol):
+    """What :class:`TetModelBase` reads of a model's mesh: a :class:`TetMesh`, or the P2 nodes of a
+    :class:`~pneu_ros.fem.quadratic.QuadraticTetMesh`."""
+
+    @property
+    def vertices(self) -> NDArray[np.float64]: ...
+    @property
+    def n_vertices(self) -> int: ...
+
+
 class TetModelBase:
     """What every tet model shares: positions, dofs, the sparse pattern, material copies, the Hessian.
 
@@ -249,14 +259,15 @@ class TetModelBase:
     ``_set_material``, ``coupling_sets`` and ``hessian_blocks``.
     """
 
-    mesh: TetMesh
+    mesh: ModelNodes
     poisson_ratio: NDArray[np.float64]
     _pattern: SparsePattern | None
 
     def _set_material(self, youngs_modulus: ArrayLike, poisson_ratio: ArrayLike) -> None:
         raise NotImplementedError
 
-    def coupling_sets(self, upper: bool) -> tuple[list[NDArray[np.int64]], list[tuple[NDArray[np.int64], NDArray[np.int64]] | None]]:
+    def coupling_sets(self, upper: bool
+                      ) -> tuple[list[NDArray[np.int64]], list[tuple[NDArray[np.int64], NDArray[np.int64]] | None]]:
         raise NotImplementedError
 
     def hessian_blocks(self, x: ArrayLike, pairs: Sequence[tuple[NDArray[np.int64], NDArray[np.int64]]],
@@ -318,6 +329,8 @@ class ElasticModel(TetModelBase):
     in N (J/m) with dof order ``3*vertex + axis``; Hessians are ``(3n, 3n)`` CSR in N/m.
     """
 
+    mesh: TetMesh
+
     def __init__(self, mesh: TetMesh, youngs_modulus: ArrayLike, poisson_ratio: ArrayLike = 0.49,
                  lame: str = "paper", element: str = "nodal_pressure",
                  stabilization: float = NODAL_STABILIZATION) -> None:
@@ -345,8 +358,9 @@ class ElasticModel(TetModelBase):
         self._gg_soa = np.ascontiguousarray(self._gg.transpose(1, 2, 0))  # (4, 4, m)
         self._pattern: SparsePattern | None = None
         self._buffers: dict[tuple[int, ...], NDArray[np.float64]] = {}
-        self.coupling = (None if element == "linear" else NodalCoupling(
-            mesh.tets, mesh.n_vertices, self.rest_volumes, "vertex" if element == "nodal_pressure_star" else "partition"))
+        patches = "vertex" if element == "nodal_pressure_star" else "partition"
+        self.coupling = (None if element == "linear"
+                         else NodalCoupling(mesh.tets, mesh.n_vertices, self.rest_volumes, patches))
         self._set_material(youngs_modulus, poisson_ratio)
 
     # --- material -------------------------------------------------------------------------
@@ -364,13 +378,14 @@ class ElasticModel(TetModelBase):
         self._lam_nodal = (1.0 - self.stabilization) * self.lam
         self._lam_element = self.stabilization * self.lam if self.coupling is not None else self.lam
 
-    def restricted_to(self, keep: NDArray[np.bool_]) -> "ElasticModel":
+    def restricted_to(self, keep: NDArray[np.bool_]) -> ElasticModel:
         """The model of the tets ``keep (m,) bool`` only (same vertices, material and element)."""
         mesh = TetMesh(self.mesh.vertices, self.mesh.tets[keep], self.mesh.region[keep])
         return ElasticModel(mesh, self.youngs_modulus[keep], self.poisson_ratio[keep], self.lame, self.element,
                             self.stabilization)
 
-    def coupling_sets(self, upper: bool) -> tuple[list[NDArray[np.int64]], list[tuple[NDArray[np.int64], NDArray[np.int64]] | None]]:
+    def coupling_sets(self, upper: bool
+                      ) -> tuple[list[NDArray[np.int64]], list[tuple[NDArray[np.int64], NDArray[np.int64]] | None]]:
         """Element sets and explicit local pairs of the Hessian's pattern (see :class:`SparsePattern`).
 
         The tets, and for the nodal-pressure elements the vertex pairs of every patch (one
@@ -507,7 +522,8 @@ class ElasticModel(TetModelBase):
                 block[:, i, i, :] += gg_mu[:, chunk]
         return out.transpose(3, 0, 1, 2)
 
-    def _projected_hessian(self, f, h, mu, lam, cross) -> NDArray[np.float64]:  # type: ignore[no-untyped-def]
+    def _projected_hessian(self, f: NDArray[np.float64], h: NDArray[np.float64], mu: NDArray[np.float64],
+                           lam: NDArray[np.float64], cross: NDArray[np.float64]) -> NDArray[np.float64]:
         """Element Hessians with dP/dF projected onto its positive semidefinite part."""
         m = len(f)
         eye = np.eye(3)
@@ -524,7 +540,9 @@ class ElasticModel(TetModelBase):
         return self.rest_volumes[:, None, None, None, None] * np.einsum("taikl,tbl->tabik", half, g)
 
     def _scatter_gradient(self, local_gradient: NDArray[np.float64]) -> NDArray[np.float64]:
-        return np.bincount(self.dofs.ravel(), weights=local_gradient.ravel(), minlength=self.n_dofs)
+        # numpy's stub types bincount as intp, even with float weights.
+        return np.bincount(self.dofs.ravel(), weights=local_gradient.ravel(),  # type: ignore[return-value]
+                           minlength=self.n_dofs)
 
     # --- public API -------------------------------------------------------------------------
     def energy(self, x: ArrayLike) -> float:

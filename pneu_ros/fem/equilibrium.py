@@ -34,11 +34,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError
 from .assembly import SparsePattern
-from .elastic import ElasticModel
+from .elastic import ElasticModel, Projection
 from .linear_solvers import NotPositiveDefiniteError, SparseSPDSolver
 from .params import FemParams
 from .pneumatic import chamber_volume, chamber_volume_gradient, check_chamber_faces, element_volume_hessians
 from .quadratic import QuadraticModel, QuadraticTetMesh
+
+#: The models the solver takes: the linear-tet elements' or the quadratic tets'.
+Model = ElasticModel | QuadraticModel
 
 # Below this |step * slope| relative to the energy scale, energy differences are round-off
 # and the line search accepts the (non-inverting) step on the strength of the Newton model.
@@ -132,7 +135,7 @@ class EquilibriumSolver:
     give the vertices in ``x`` and every node in ``nodes``.
     """
 
-    def __init__(self, model: ElasticModel | QuadraticModel, chamber_faces: Sequence[ArrayLike] = (),
+    def __init__(self, model: Model, chamber_faces: Sequence[ArrayLike] = (),
                  fixed: ArrayLike | None = None, backend: str | None = None) -> None:
         self.model = model
         n = model.mesh.n_vertices
@@ -177,20 +180,20 @@ class EquilibriumSolver:
         """``(c,)`` chamber volumes at ``x``, m^3."""
         return np.array([chamber_volume(x, f) for f in self.chamber_faces])
 
-    def system_energy(self, x: ArrayLike, pressures: ArrayLike, model: ElasticModel | None = None) -> float:
+    def system_energy(self, x: ArrayLike, pressures: ArrayLike, model: Model | None = None) -> float:
         """E_elas - sum p_i V_i, J (+inf if a tet is inverted)."""
         model = model or self.model
         p = self._pressures(pressures)
         return model.energy(x) - float(p @ self.chamber_volumes(x)) if len(p) else model.energy(x)
 
-    def forces(self, x: ArrayLike, pressures: ArrayLike, model: ElasticModel | None = None
+    def forces(self, x: ArrayLike, pressures: ArrayLike, model: Model | None = None
                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(∂E_elas/∂x, Σ p_i ∂V_i/∂x)``, each ``(3n,)`` N."""
         model = model or self.model
         p = self._pressures(pressures)
         elastic = model.gradient(x)
         pressure = np.zeros_like(elastic)
-        for p_i, faces in zip(p, self.chamber_faces):
+        for p_i, faces in zip(p, self.chamber_faces, strict=True):
             if p_i != 0.0:
                 pressure += p_i * chamber_volume_gradient(x, faces)
         return elastic, pressure
@@ -209,7 +212,7 @@ class EquilibriumSolver:
         return self._full_pattern
 
     def _hessian_data(self, pattern: SparsePattern, x: ArrayLike, pressures: ArrayLike,
-                      model: ElasticModel | None, projection: str) -> NDArray[np.float64]:
+                      model: Model | None, projection: Projection) -> NDArray[np.float64]:
         model = model or self.model
         if model.element != self.model.element or model.mesh is not self.model.mesh:
             raise InputError(f"EquilibriumSolver: a {model.element!r} model on another mesh or element than "
@@ -217,22 +220,22 @@ class EquilibriumSolver:
         p = self._pressures(pressures)
         k = self._n_model_sets
         local: list[NDArray[np.float64] | None] = list(
-            model.hessian_blocks(x, pattern.pairs[:k], pattern.upper, projection, reuse_buffer=True))  # type: ignore[arg-type]
-        for p_i, faces, (a, b) in zip(p, self.chamber_faces, pattern.pairs[k:]):
+            model.hessian_blocks(x, pattern.pairs[:k], pattern.upper, projection, reuse_buffer=True))
+        for p_i, faces, (a, b) in zip(p, self.chamber_faces, pattern.pairs[k:], strict=True):
             local.append(-p_i * element_volume_hessians(x, faces)[:, a, b] if p_i != 0.0 else None)
         return pattern.assemble(local)
 
-    def system_hessian_data(self, x: ArrayLike, pressures: ArrayLike, model: ElasticModel | None = None,
-                            projection: str = "none") -> NDArray[np.float64]:
+    def system_hessian_data(self, x: ArrayLike, pressures: ArrayLike, model: Model | None = None,
+                            projection: Projection = "none") -> NDArray[np.float64]:
         """CSR data of ``∂²E_sys/∂x²`` (both triangles) over :attr:`pattern`, all dofs."""
         return self._hessian_data(self.pattern, x, pressures, model, projection)
 
-    def upper_hessian_data(self, x: ArrayLike, pressures: ArrayLike, model: ElasticModel | None = None,
-                           projection: str = "none") -> NDArray[np.float64]:
+    def upper_hessian_data(self, x: ArrayLike, pressures: ArrayLike, model: Model | None = None,
+                           projection: Projection = "none") -> NDArray[np.float64]:
         """CSR data of the upper block triangle of ``∂²E_sys/∂x²`` over :attr:`upper_pattern`."""
         return self._hessian_data(self.upper_pattern, x, pressures, model, projection)
 
-    def system_hessian(self, x: ArrayLike, pressures: ArrayLike, model: ElasticModel | None = None
+    def system_hessian(self, x: ArrayLike, pressures: ArrayLike, model: Model | None = None
                        ) -> sp.csr_matrix:
         """``∂²E_sys/∂x² (3n, 3n)`` CSR (both triangles), N/m: the paper's -K."""
         return self.pattern.matrix(self.system_hessian_data(x, pressures, model))
@@ -246,7 +249,7 @@ class EquilibriumSolver:
         reduced.has_sorted_indices = True
         return reduced
 
-    def factorize_at(self, x: ArrayLike, pressures: ArrayLike, model: ElasticModel | None = None
+    def factorize_at(self, x: ArrayLike, pressures: ArrayLike, model: Model | None = None
                      ) -> SparseSPDSolver:
         """Factorize ``∂²E_sys/∂x²`` restricted to :attr:`free_dofs` at ``x`` (no shift).
 
@@ -259,7 +262,7 @@ class EquilibriumSolver:
         return self.linear_solver
 
     def pressure_tangent(self, x: ArrayLike, pressures: ArrayLike, direction: ArrayLike,
-                         model: ElasticModel | None = None) -> NDArray[np.float64]:
+                         model: Model | None = None) -> NDArray[np.float64]:
         """``dx/ds (n, 3)`` m per Pa of the equilibrium ``x`` under gauge ``pressures + s·direction``.
 
         Differentiating ``∇E_elas(x) = Σ p_i ∇V_i(x)`` gives ``A dx/ds = Σ d_i ∇V_i`` with A the
@@ -269,7 +272,7 @@ class EquilibriumSolver:
         points = np.asarray(x, dtype=np.float64).reshape(-1, 3)
         d = self._pressures(direction)
         load = np.zeros(points.size)
-        for d_i, faces in zip(d, self.chamber_faces):
+        for d_i, faces in zip(d, self.chamber_faces, strict=True):
             if d_i != 0.0:
                 load += d_i * chamber_volume_gradient(points, faces)
         solver = self.factorize_at(points, pressures, model)
@@ -279,7 +282,7 @@ class EquilibriumSolver:
 
     # --- Newton ---------------------------------------------------------------------------
     def solve(self, pressures: ArrayLike = (), x0: ArrayLike | None = None,
-              params: FemParams = FemParams(), model: ElasticModel | None = None,
+              params: FemParams = FemParams(), model: Model | None = None,
               initialization: str | None = None) -> EquilibriumResult:
         """Equilibrium under gauge ``pressures (c,)`` Pa from ``x0 (n, 3)`` (default: rest).
 
@@ -323,7 +326,7 @@ class EquilibriumSolver:
             seconds=time.perf_counter() - start,
             initialization=initialization or ("rest" if x0 is None else "given"))
 
-    def _relative_residual(self, x: NDArray[np.float64], p: NDArray[np.float64], model: ElasticModel
+    def _relative_residual(self, x: NDArray[np.float64], p: NDArray[np.float64], model: Model
                            ) -> tuple[float, NDArray[np.float64]]:
         elastic, pressure = self.forces(x, p, model)
         gradient = elastic - pressure
@@ -332,7 +335,7 @@ class EquilibriumSolver:
         scale = max(_norm(elastic), _norm(pressure), floor)
         return _norm(gradient[self.free_dofs]) / scale, gradient
 
-    def _newton(self, x: NDArray[np.float64], p: NDArray[np.float64], model: ElasticModel,
+    def _newton(self, x: NDArray[np.float64], p: NDArray[np.float64], model: Model,
                 params: FemParams, history: list[float]
                 ) -> tuple[NDArray[np.float64], int, float, bool, float]:
         free = self.free_dofs
@@ -354,7 +357,7 @@ class EquilibriumSolver:
             history.append(residual)
         return x, params.max_newton_iterations, residual, residual < params.newton_tolerance, max_shift
 
-    def _factorize_step(self, x: NDArray[np.float64], p: NDArray[np.float64], model: ElasticModel,
+    def _factorize_step(self, x: NDArray[np.float64], p: NDArray[np.float64], model: Model,
                         params: FemParams) -> float:
         """Factorize the exact Hessian if it is positive definite, else a corrected one.
 
@@ -387,10 +390,11 @@ class EquilibriumSolver:
             except NotPositiveDefiniteError:
                 shift *= params.shift_growth
         raise NotPositiveDefiniteError(
-            f"Newton: Hessian still indefinite after {params.max_shift_attempts} identity shifts (last {shift:.3g} N/m)")
+            f"Newton: Hessian still indefinite after {params.max_shift_attempts} identity shifts "
+            f"(last {shift:.3g} N/m)")
 
     def _line_search(self, x: NDArray[np.float64], direction: NDArray[np.float64], g_free: NDArray[np.float64],
-                     p: NDArray[np.float64], model: ElasticModel, params: FemParams) -> NDArray[np.float64] | None:
+                     p: NDArray[np.float64], model: Model, params: FemParams) -> NDArray[np.float64] | None:
         free = self.free_dofs
         energy0 = self.system_energy(x, p, model)
         slope = float(np.einsum("i,i->", g_free, direction))
@@ -416,7 +420,7 @@ class EquilibriumSolver:
         return None
 
 
-def uninverted_prediction(model: ElasticModel, x: NDArray[np.float64], change: NDArray[np.float64],
+def uninverted_prediction(model: Model, x: NDArray[np.float64], change: NDArray[np.float64],
                           fractions: Sequence[float] = (1.0, 0.5, 0.25)) -> NDArray[np.float64]:
     """``x + f·change (n, 3)`` for the first fraction f that inverts no tet, else ``x``.
 
@@ -430,7 +434,7 @@ def uninverted_prediction(model: ElasticModel, x: NDArray[np.float64], change: N
     return x
 
 
-def solve_equilibrium(model: ElasticModel, chamber_faces: Sequence[ArrayLike] = (), pressures: ArrayLike = (),
+def solve_equilibrium(model: Model, chamber_faces: Sequence[ArrayLike] = (), pressures: ArrayLike = (),
                       fixed: ArrayLike | None = None, x0: ArrayLike | None = None,
                       params: FemParams = FemParams(), backend: str | None = None) -> EquilibriumResult:
     """Equilibrium of ``model`` with gauge ``pressures (c,)`` Pa in the chambers.

@@ -8,6 +8,8 @@ The symbolic analysis (fill-reducing ordering) is done once per sparsity pattern
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
@@ -50,7 +52,7 @@ class SparseSPDSolver:
             raise InputError("sparse solver backend: 'cholmod' requested but sksparse.cholmod cannot be imported")
         self.backend = name
         self._pattern: tuple[NDArray[np.int32], NDArray[np.int32]] | None = None
-        self._factor = None
+        self._factor: Any | None = None  # a sksparse.cholmod Factor (untyped), from the first analysis
         self._lu = None
         self._shape = (0, 0)
         self.n_analyses = 0
@@ -91,7 +93,8 @@ class SparseSPDSolver:
     def _factorize_cholmod(self, csc: sp.csc_matrix, shift: float) -> None:
         from sksparse.cholmod import CholmodNotPositiveDefiniteError, analyze
 
-        if not self._same_pattern(csc):
+        # The factor and the pattern are set together: without a factor the pattern is None as well.
+        if self._factor is None or not self._same_pattern(csc):
             self._factor = analyze(csc, mode="supernodal")
             self._pattern = (csc.indptr.copy(), csc.indices.copy())
             self.n_analyses += 1

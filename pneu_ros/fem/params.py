@@ -88,7 +88,7 @@ class FemParams:
             raise InputError("fem.shift_growth must be > 1 and fem.shift_initial > 0")
 
     @classmethod
-    def from_config(cls, section: Mapping[str, Any] | None) -> "FemParams":
+    def from_config(cls, section: Mapping[str, Any] | None) -> FemParams:
         """Build from the ``fem:`` mapping of ``design.yaml`` (unknown keys refused)."""
         from ..config import build_params
 

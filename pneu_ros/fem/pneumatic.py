@@ -47,7 +47,8 @@ def _triangle_rule() -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[
         weights += [w / 2.0] * 3
     z = np.array(points)  # barycentric (ζ0, ζ1, ζ2) with s = ζ1, t = ζ2
     z0, z1, z2 = z[:, 0], z[:, 1], z[:, 2]
-    n = np.stack([z0 * (2 * z0 - 1), z1 * (2 * z1 - 1), z2 * (2 * z2 - 1), 4 * z0 * z1, 4 * z1 * z2, 4 * z2 * z0], axis=1)
+    n = np.stack([z0 * (2 * z0 - 1), z1 * (2 * z1 - 1), z2 * (2 * z2 - 1), 4 * z0 * z1, 4 * z1 * z2, 4 * z2 * z0],
+                 axis=1)
     zero = np.zeros_like(z0)
     ds = np.stack([1 - 4 * z0, 4 * z1 - 1, zero, 4 * (z0 - z1), 4 * z2, -4 * z2], axis=1)
     dt = np.stack([1 - 4 * z0, zero, 4 * z2 - 1, -4 * z1, 4 * z1, 4 * (z0 - z2)], axis=1)
@@ -107,7 +108,8 @@ def chamber_volume_gradient(x: ArrayLike, faces: ArrayLike) -> NDArray[np.float6
     f = _faces(faces, len(points))
     local = element_volume_gradients(points, f)
     dofs = (3 * f[:, :, None] + np.arange(3)).ravel()
-    return np.bincount(dofs, weights=local.ravel(), minlength=points.size)
+    # numpy's stub types bincount as intp, even with float weights.
+    return np.bincount(dofs, weights=local.ravel(), minlength=points.size)  # type: ignore[return-value]
 
 
 def _skew(v: NDArray[np.float64]) -> NDArray[np.float64]:

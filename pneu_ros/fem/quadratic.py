@@ -34,6 +34,7 @@ to the 30x30 element Hessian; the mean-dilatation form adds
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -41,8 +42,8 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import InputError
 from ..mesh.tetmesh import TetMesh, edge_matrices, signed_tet_volumes
 from .assembly import SparsePattern
-from .elastic import (ELEMENTS, QUADRATIC_ELEMENTS, ElasticModel, TetModelBase, _cofactor, _det3, lame_parameters,
-                      per_tet_material)
+from .elastic import (ELEMENTS, QUADRATIC_ELEMENTS, ElasticModel, Projection, TetModelBase, _cofactor, _det3,
+                      lame_parameters, per_tet_material)
 
 # Local edges of a tet; edge e's node is local node 4 + e.
 TET_EDGES = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]], dtype=np.int64)
@@ -139,6 +140,8 @@ class QuadraticModel(TetModelBase):
     Positions are ``(N, 3)`` or ``(3N,)`` over :attr:`mesh` (a :class:`QuadraticTetMesh`).
     """
 
+    mesh: QuadraticTetMesh
+
     def __init__(self, mesh: TetMesh, youngs_modulus: ArrayLike, poisson_ratio: ArrayLike = 0.49,
                  lame: str = "paper", element: str = "quadratic_mean_dilatation") -> None:
         if element not in QUADRATIC_ELEMENTS:
@@ -168,7 +171,8 @@ class QuadraticModel(TetModelBase):
         self.poisson_ratio = nu
         self.mu, self.lam = lame_parameters(e, nu, self.lame)
 
-    def coupling_sets(self, upper: bool) -> tuple[list[NDArray[np.int64]], list[None]]:
+    def coupling_sets(self, upper: bool
+                      ) -> tuple[list[NDArray[np.int64]], list[tuple[NDArray[np.int64], NDArray[np.int64]] | None]]:
         """The Hessian's one element set: the 10-node tets."""
         return [self.mesh.tets], [None]
 
@@ -190,7 +194,8 @@ class QuadraticModel(TetModelBase):
         return smallest
 
     # --- kernels ----------------------------------------------------------------------------
-    def _evaluate(self, x: ArrayLike) -> dict[str, NDArray[np.float64]]:
+    def _evaluate(self, x: ArrayLike) -> dict[str, NDArray[Any]]:
+        # Float arrays by name, and the bool mask "bad" of inverted tets.
         f = self.deformation_gradients(x)
         j = self._jacobians(f)
         bad = ~np.all(j > 0, axis=0)
@@ -215,7 +220,7 @@ class QuadraticModel(TetModelBase):
         if bad.any():
             raise InputError(f"positions: {int(bad.sum())} tets are inverted or flat (det F <= 0)")
 
-    def _stress_terms(self, ev: dict[str, NDArray[np.float64]]) -> tuple[NDArray[np.float64], ...]:
+    def _stress_terms(self, ev: dict[str, NDArray[Any]]) -> tuple[NDArray[np.float64], ...]:
         """``(H (Q, m, 3, 3), π (Q, m))``: F^{-T} and the volumetric stress factor of P = μ(F - H) + π H."""
         f = ev["f"]
         h = (_cofactor(f.reshape(-1, 3, 3)) / ev["j"].reshape(-1)[:, None, None]).reshape(f.shape)
@@ -241,10 +246,12 @@ class QuadraticModel(TetModelBase):
         h, pi = self._stress_terms(ev)
         stress = self.mu[None, :, None, None] * (ev["f"] - h) + pi[:, :, None, None] * h
         local = np.einsum("qt,qtij,qtaj->tai", ev["vol_w"], stress, self.shape_gradients)
-        return np.bincount(self.dofs.ravel(), weights=local.ravel(), minlength=self.n_dofs)
+        # numpy's stub types bincount as intp, even with float weights.
+        return np.bincount(self.dofs.ravel(), weights=local.ravel(),  # type: ignore[return-value]
+                           minlength=self.n_dofs)
 
     def hessian_blocks(self, x: ArrayLike, pairs: Sequence[tuple[NDArray[np.int64], NDArray[np.int64]]],
-                       upper: bool, projection: str = "none", reuse_buffer: bool = False
+                       upper: bool, projection: Projection = "none", reuse_buffer: bool = False
                        ) -> list[NDArray[np.float64]]:
         """``[(m, n_pairs, 3, 3)]`` N/m: the element Hessian blocks of ``pairs[0]``, exact.
 

@@ -24,7 +24,8 @@ def principal_stretches(deformation_gradients: ArrayLike) -> NDArray[np.float64]
 def principal_stresses(stress: ArrayLike) -> NDArray[np.float64]:
     """``(..., 3)`` Pa, the eigenvalues (ascending) of symmetric stresses ``(..., 3, 3)``."""
     s = np.asarray(stress, dtype=np.float64)
-    return np.linalg.eigvalsh(0.5 * (s + s.swapaxes(-1, -2)))
+    # numpy's stub types eigvalsh of a float64 array as floating, not float64.
+    return np.linalg.eigvalsh(0.5 * (s + s.swapaxes(-1, -2)))  # type: ignore[return-value]
 
 
 def largest_stretch_and_stress(model: object, positions: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

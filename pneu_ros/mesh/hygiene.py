@@ -161,7 +161,7 @@ def check_design_scale(rest: NDArray[np.float64], targets: Sequence[NDArray[np.f
     if diagonal > MAX_OBJECT_SIZE:
         hint = " (is the file in millimetres? pass --units mm)" if units == "m" else ""
         raise InputError(f"{rest_name}: the surface is {across:.3g} {units} across, too large to print{hint}")
-    for target, name in zip(targets, target_names):
+    for target, name in zip(targets, target_names, strict=True):
         ratio = float(np.linalg.norm(np.ptp(target, axis=0))) / diagonal
         if not (1.0 / MAX_TARGET_SIZE_RATIO <= ratio <= MAX_TARGET_SIZE_RATIO):
             raise InputError(f"{name}: the target is {ratio:.3g}x the size of {rest_name}; is it in other "

@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -19,6 +20,9 @@ from ..atomic import atomic_path
 from ..errors import InputError
 from ..units import length_scale
 from .tetmesh import TetMesh, signed_tet_volumes
+
+if TYPE_CHECKING:
+    import meshio  # imported by the functions that use it; no py.typed, so Any to mypy
 
 SURFACE_SUFFIXES = (".obj", ".stl", ".ply", ".msh", ".vtu")
 TET_SUFFIXES = (".msh", ".vtu")
@@ -68,7 +72,8 @@ def read_surface(path: str | os.PathLike[str], units: str = "mm") -> tuple[NDArr
         import trimesh
 
         try:
-            loaded = trimesh.load(str(p), force="mesh", process=False)
+            # load_mesh is what load(force="mesh") calls, typed as returning a Trimesh.
+            loaded = trimesh.load_mesh(str(p), process=False)
         except Exception as exc:  # trimesh raises many types on malformed files
             raise InputError(f"{p}: cannot read ({type(exc).__name__}: {' '.join(str(exc).split())})") from None
         vertices = np.asarray(loaded.vertices, dtype=np.float64)
@@ -168,7 +173,7 @@ def write_tet_mesh(path: str | os.PathLike[str], mesh: TetMesh,
             meshio.write(str(tmp), out)
 
 
-def _meshio_read(p: Path):  # type: ignore[no-untyped-def]
+def _meshio_read(p: Path) -> meshio.Mesh:
     import contextlib
     import io
 

@@ -35,13 +35,12 @@ def edge_matrices(points: NDArray[np.float64], tets: NDArray[np.int64]) -> NDArr
 
 
 def tet_deformation_gradients(rest: NDArray[np.float64], deformed: NDArray[np.float64], tets: NDArray[np.int64],
-                              rest_inverse: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+                              rest_inverse: NDArray[np.floating] | None = None) -> NDArray[np.float64]:
     """Deformation gradients ``F (m, 3, 3)`` of tets ``(m, 4)`` from ``rest`` to ``deformed`` ``(n, 3)``:
     ``F = D_s D_m^{-1}`` with D the edge matrices (:func:`edge_matrices`). The one implementation of
     F for linear tets; ``rest_inverse`` (``D_m^{-1}``, ``(m, 3, 3)``) may be passed when it is cached."""
-    if rest_inverse is None:
-        rest_inverse = np.linalg.inv(edge_matrices(rest, tets))
-    return np.matmul(edge_matrices(deformed, tets), rest_inverse)
+    inverse = np.linalg.inv(edge_matrices(rest, tets)) if rest_inverse is None else rest_inverse
+    return np.matmul(edge_matrices(deformed, tets), inverse)
 
 
 def boundary_faces_of(tets: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -68,6 +67,7 @@ class TetMesh:
 
     vertices: NDArray[np.float64]
     tets: NDArray[np.int64]
+    # None (all zeros) is accepted here and replaced by an array in __post_init__, so readers always get one.
     region: NDArray[np.int64] = None  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
@@ -125,7 +125,7 @@ class TetMesh:
         """
         return _face_components(self.boundary_faces, self.vertices)
 
-    def with_vertices(self, vertices: NDArray[np.float64]) -> "TetMesh":
+    def with_vertices(self, vertices: NDArray[np.float64]) -> TetMesh:
         """The same connectivity over new vertex positions ``(n, 3)`` m."""
         return TetMesh(vertices, self.tets, self.region)
 

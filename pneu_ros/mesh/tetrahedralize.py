@@ -162,7 +162,8 @@ def split_all_boundary_tets(vertices: NDArray[np.float64], tets: NDArray[np.int6
 
 
 def split_tets_at_centroids(vertices: NDArray[np.float64], tets: NDArray[np.int64], region: NDArray[np.int64],
-                            which: NDArray[np.bool_]) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64]]:
+                            which: NDArray[np.bool_]
+                            ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64]]:
     """Split the tets ``which (m,) bool`` into four at their centroids (see
     :func:`split_all_boundary_tets`); the centroids are appended after all existing vertices."""
     on_boundary = np.asarray(which, dtype=bool)

@@ -262,12 +262,12 @@ def validate_domain(outer: tuple[NDArray[np.float64], NDArray[np.int64]],
     """
     names = list(chamber_names) if chamber_names is not None else [f"chamber {k}" for k in range(len(chambers))]
     validate_surface(outer[0], outer[1], outer_name)
-    for (v, f), name in zip(chambers, names):
+    for (v, f), name in zip(chambers, names, strict=True):
         validate_surface(v, f, name)
     check_no_self_intersection(outer[0], outer[1], outer_name)
     if not chambers:
         return
-    for (v, f), name in zip(chambers, names):
+    for (v, f), name in zip(chambers, names, strict=True):
         check_no_self_intersection(v, f, name)
     all_v, all_f = _concatenate([outer, *chambers])
     try:
@@ -275,10 +275,10 @@ def validate_domain(outer: tuple[NDArray[np.float64], NDArray[np.int64]],
     except InputError:
         raise InputError(f"{names[0] if len(names) == 1 else 'chambers'}: a chamber crosses the outer "
                          f"surface {outer_name} or another chamber") from None
-    for k, ((v, f), name) in enumerate(zip(chambers, names)):
+    for k, ((v, _f), name) in enumerate(zip(chambers, names, strict=True)):
         if winding_number(v[:1], outer[0], outer[1])[0] < 0.5:
             raise InputError(f"{name}: the chamber lies outside the object {outer_name}")
-        for j, (other, other_name) in enumerate(zip(chambers, names)):
+        for j, (other, other_name) in enumerate(zip(chambers, names, strict=True)):
             if j != k and winding_number(v[:1], other[0], other[1])[0] > 0.5:
                 raise InputError(f"{name}: the chamber lies inside {other_name}")
 

@@ -6,12 +6,16 @@ import importlib
 import threading
 import time
 from collections.abc import Callable, Sequence
+from typing import Any
 
 from rclpy.context import Context
 from rclpy.duration import Duration
+from rclpy.exceptions import InvalidTopicNameException
 from rclpy.executors import Executor
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.validate_topic_name import validate_topic_name
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosgraph_msgs.msg import Clock
 
@@ -74,6 +78,16 @@ def replay_qos(topic: str, offered: Sequence[Qos]) -> QoSProfile:
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE,
         liveliness=LivelinessPolicy.AUTOMATIC)
+
+
+def check_topic_names(names: list[str]) -> None:
+    """InputError in one line for the first name that is no valid ROS topic name (before any output)."""
+    for name in names:
+        try:
+            validate_topic_name(name)
+        except InvalidTopicNameException as exc:
+            reason = str(exc).splitlines()[0].removeprefix("Invalid topic name: ").rstrip(":")
+            raise InputError(f"topic {name!r}: {reason}") from None
 
 
 class BagRecorder(Node):
@@ -139,7 +153,8 @@ class BagPlayer(Node):
             raise InputError(f"--rate: must be > 0, got {rate}")
         self._messages = list(messages)
         self._rate = rate
-        self._topic_publishers = {}
+        # Per topic; Any: the message classes are looked up by type name at run time.
+        self._topic_publishers: dict[str, Publisher[Any]] = {}
         for message in self._messages:
             if message.topic not in self._topic_publishers:
                 self._topic_publishers[message.topic] = self.create_publisher(

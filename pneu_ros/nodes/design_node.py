@@ -14,6 +14,7 @@ from pathlib import Path
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action.server import ServerGoalHandle
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 
@@ -79,7 +80,8 @@ class DesignNode(Node):
             return GoalResponse.REJECT
         return GoalResponse.ACCEPT
 
-    def _execute(self, goal_handle) -> DesignAction.Result:  # type: ignore[no-untyped-def]
+    def _execute(self, goal_handle: ServerGoalHandle[DesignAction.Goal, DesignAction.Result, DesignAction.Feedback]
+                 ) -> DesignAction.Result:
         from ..config import load_design_config
         from ..design.pipeline import read_design_inputs, run_design_pipeline
 

@@ -9,6 +9,7 @@ from collections.abc import Callable
 
 import rclpy
 from rclpy._rclpy_pybind11 import InvalidHandle, RCLError
+from rclpy.client import Client
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -55,7 +56,7 @@ class GraphClient:
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
-    def _keep(self, store: list) -> Callable[[object], None]:  # type: ignore[type-arg]
+    def _keep(self, store: list[object]) -> Callable[[object], None]:
         def callback(msg: object) -> None:
             with self._lock:
                 store.append(msg)
@@ -110,7 +111,7 @@ class GraphClient:
                         "the valve driver to have a design and V(p) curves", check=check)
 
     def call_trigger(self, service: str, timeout: float = 10.0) -> str:
-        client = self.node.create_client(Trigger, service)
+        client: Client[Trigger.Request, Trigger.Response] = self.node.create_client(Trigger, service)
         if not client.wait_for_service(timeout_sec=timeout):
             raise PneuError(f"graph: service {service} is not available")
         # Discovery matches the request path first; a response sent before the response path is
@@ -123,6 +124,8 @@ class GraphClient:
                 raise PneuError(f"graph: {service} did not answer within {timeout:.0f} s")
             time.sleep(0.02)
         response = future.result()
+        if response is None:
+            raise PneuError(f"graph: {service} gave no response")
         if not response.success:
             raise PneuError(f"graph: {service} refused: {response.message}")
         return response.message

@@ -35,7 +35,7 @@ def int_range(low: int, high: int) -> list[IntegerRange]:
 
 def read_only(description: str, **ranges: object) -> ParameterDescriptor:
     """The descriptor of a parameter the node reads once, when it starts."""
-    return ParameterDescriptor(description=description, read_only=True, **ranges)  # type: ignore[arg-type]
+    return ParameterDescriptor(description=description, read_only=True, **ranges)
 
 
 def refuse_changes_while(node: Node, names: Collection[str], in_use: Callable[[], bool], reason: str) -> None:

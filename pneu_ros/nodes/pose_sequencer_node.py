@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 from action_msgs.msg import GoalStatus
@@ -231,7 +232,7 @@ class PoseSequencerNode(Node):
                                f"completed: {goal.steps_published} target(s) published{skipped}")
             self._schedule()
 
-    def _trigger(self, response: Trigger.Response, action) -> Trigger.Response:  # type: ignore[no-untyped-def]
+    def _trigger(self, response: Trigger.Response, action: Callable[[], object]) -> Trigger.Response:
         with self._lock:
             try:
                 action()

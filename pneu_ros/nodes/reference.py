@@ -46,8 +46,9 @@ def describe_qos(profile: QoSProfile) -> str:
     """``reliable, transient local, keep last 1`` for a profile."""
     history = profile.history.name.lower().replace("_", " ")
     depth = f" {profile.depth}" if profile.history.name == "KEEP_LAST" else ""
-    return (f"{profile.reliability.name.lower().replace('_', ' ')}, {profile.durability.name.lower().replace('_', ' ')}, "
-            f"{history}{depth}")
+    reliability = profile.reliability.name.lower().replace("_", " ")
+    durability = profile.durability.name.lower().replace("_", " ")
+    return f"{reliability}, {durability}, {history}{depth}"
 
 
 def _type_name(cls: Any) -> str:
@@ -65,11 +66,11 @@ def _recording_action_servers() -> Iterator[list[tuple[Node, Any, str]]]:
         made.append((node, action_type, action_name))
         original(self, node, action_type, action_name, *args, **kwargs)
 
-    rclpy.action.ActionServer.__init__ = init  # type: ignore[method-assign]
+    rclpy.action.ActionServer.__init__ = init  # type: ignore[method-assign]  # patched on purpose, restored below
     try:
         yield made
     finally:
-        rclpy.action.ActionServer.__init__ = original  # type: ignore[method-assign]
+        rclpy.action.ActionServer.__init__ = original  # type: ignore[method-assign]  # undoes the patch
 
 
 def _endpoints(node: Node, actions: list[tuple[Node, Any, str]]) -> list[Endpoint]:
@@ -140,7 +141,7 @@ def _build_nodes() -> tuple[list[Node], list[tuple[Node, Any, str]]]:
     from .valve_driver_node import ValveDriverNode
 
     with _recording_action_servers() as actions:
-        nodes = [cls() for cls in (DesignNode, SimulationNode, PoseSequencerNode, ValveDriverNode)]
+        nodes: list[Node] = [cls() for cls in (DesignNode, SimulationNode, PoseSequencerNode, ValveDriverNode)]
     return nodes, actions
 
 

@@ -87,7 +87,8 @@ class SimulationNode(Node):
         self.declare_parameter("curve_samples", 9, ParameterDescriptor(
             description="pressures per V(p) curve", integer_range=[IntegerRange(from_value=2, to_value=200)]))
         self.declare_parameter("hausdorff_samples", 4000, ParameterDescriptor(
-            description="surface samples for the mismatch", integer_range=[IntegerRange(from_value=100, to_value=200000)]))
+            description="surface samples for the mismatch",
+            integer_range=[IntegerRange(from_value=100, to_value=200000)]))
         self.declare_parameter("marker_full_scale", DEFAULT_FULL_SCALE, ParameterDescriptor(
             description="distance (m) of the predicted surface from the commanded target drawn red in the marker; "
                         "blue is on the target",
@@ -138,9 +139,10 @@ class SimulationNode(Node):
             with self._wake:
                 while self._latest is None and not self._stopping:
                     self._wake.wait()
-                if self._stopping:
+                msg = self._latest
+                if self._stopping or msg is None:  # after the wait, None only when stopping
                     return
-                msg, self._latest = self._latest, None
+                self._latest = None
             if self._predictor is None:
                 self.get_logger().warning("pressures received before a design was loaded", throttle_duration_sec=5.0)
                 continue
@@ -210,8 +212,9 @@ class SimulationNode(Node):
         try:
             curves = cached
             if curves is None or cached_samples != samples:
+                swept = predictor.volume_curves(samples)
                 curves = [VolumeCurve(chamber_name=name, pressures=p.tolist(), volumes=v.tolist())
-                          for name, (p, v) in zip(predictor.bundle.chamber_names, predictor.volume_curves(samples))]
+                          for name, (p, v) in zip(predictor.bundle.chamber_names, swept, strict=True)]
                 self.get_logger().info(f"V(p) curves: {predictor.curves_note}")
                 with self._design_lock:
                     if self._predictor is predictor:  # a design that arrived meanwhile has its own curves

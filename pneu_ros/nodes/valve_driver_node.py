@@ -59,9 +59,12 @@ from pneu_msgs.msg import (
 from pneu_msgs.srv import GetVolumeCurves
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.client import Client
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.publisher import Publisher
+from rclpy.task import Future
 from rclpy.time import Time
+from rclpy.timer import Timer
 from sensor_msgs.msg import FluidPressure
 from std_srvs.srv import Trigger
 
@@ -142,7 +145,8 @@ class ValveDriverNode(LifecycleNode):
         d("port", "", ParameterDescriptor(description="pyserial URL of the valve array, or emulator://"))
         d("baud", 115200, ParameterDescriptor(description="serial baud rate", integer_range=_int_range(1200, 2000000)))
         d("hardware_file", "", ParameterDescriptor(description="hardware YAML; '' for config/hardware.yaml"))
-        d("calibration_file", "", ParameterDescriptor(description="calibration YAML; '' for the one hardware_file names"))
+        d("calibration_file", "", ParameterDescriptor(
+            description="calibration YAML; '' for the one hardware_file names"))
         d("link_timeout", 0.25, ParameterDescriptor(description="s an attempt waits for its ACK",
                                                     floating_point_range=_float_range(0.005, 5.0)))
         d("retries", 3, ParameterDescriptor(description="retransmissions per request", integer_range=_int_range(0, 10)))
@@ -155,7 +159,8 @@ class ValveDriverNode(LifecycleNode):
             description="longest single pulse, ms; 0 uses the hardware file's cap, otherwise the smaller of the two",
             integer_range=_int_range(0, 10000)))
         d("supply_pressure", 0.0, ParameterDescriptor(
-            description="tank gauge pressure, Pa; 0 keeps the calibration's", floating_point_range=_float_range(0.0, 1.0e6)))
+            description="tank gauge pressure, Pa; 0 keeps the calibration's",
+            floating_point_range=_float_range(0.0, 1.0e6)))
         d("volume_curves", "", ParameterDescriptor(
             description="V(p) curve JSON; '' asks simulation_node's get_volume_curves service"))
         d("volume_curves_service", topics.VOLUME_CURVES_SERVICE, read_only(
@@ -170,7 +175,8 @@ class ValveDriverNode(LifecycleNode):
             floating_point_range=_float_range(0.0, 60.0)))
         d("atmospheric_pressure", STANDARD_ATMOSPHERE_PA, ParameterDescriptor(
             description="Pa absolute: the room's pressure, added to the sensors' gauge readings for "
-                        "sensor_msgs/FluidPressure, which is absolute", floating_point_range=_float_range(1.0e4, 1.2e5)))
+                        "sensor_msgs/FluidPressure, which is absolute",
+            floating_point_range=_float_range(1.0e4, 1.2e5)))
         # The link and its limits are read at configure: a change takes effect at the next one,
         # and is refused while configured rather than accepted and silently not applied.
         refuse_changes_while(self, CONFIGURE_PARAMETERS, self._configured,
@@ -212,11 +218,12 @@ class ValveDriverNode(LifecycleNode):
                                  callback_group=self._group)
         self.create_service(Trigger, "~/vent_all", self._srv_vent_all, callback_group=self._group)
         self.create_service(Trigger, "~/estop", self._srv_estop, callback_group=self._group)
-        self._curves_client = self.create_client(GetVolumeCurves, self.get_parameter("volume_curves_service").value)
-        self._status_timer = None
+        self._curves_client: Client[GetVolumeCurves.Request, GetVolumeCurves.Response] = self.create_client(
+            GetVolumeCurves, self.get_parameter("volume_curves_service").value)
+        self._status_timer: Timer | None = None
         self._start_status_timer()
-        self._heartbeat_timer = None
-        self._curves_timer = None
+        self._heartbeat_timer: Timer | None = None
+        self._curves_timer: Timer | None = None
         self._curves_pending = False
         self._curves_service_seen: float | None = None  # time.monotonic() it was first seen
         if self.get_parameter("autostart").value:
@@ -243,9 +250,11 @@ class ValveDriverNode(LifecycleNode):
             hardware = load_hardware_config(hardware_file)
             limits = effective_limits(hardware.limits, self.get_parameter("max_pulse_ms").value,
                                       self.get_parameter("heartbeat_timeout_ms").value)
-            calibration = load_calibration(calibration_file_of(hardware_file, self.get_parameter("calibration_file").value))
-            if self.get_parameter("supply_pressure").value > 0:
-                calibration = dataclasses.replace(calibration, supply_pressure=self.get_parameter("supply_pressure").value)
+            calibration = load_calibration(
+                calibration_file_of(hardware_file, self.get_parameter("calibration_file").value))
+            supply_override = self.get_parameter("supply_pressure").value
+            if supply_override > 0:
+                calibration = dataclasses.replace(calibration, supply_pressure=supply_override)
             heartbeat_period = self.get_parameter("heartbeat_period").value
             if heartbeat_period * 1000.0 > limits.heartbeat_ms / 3.0:
                 raise InputError(f"heartbeat_period: {heartbeat_period} s is more than a third of the device's "
@@ -450,7 +459,8 @@ class ValveDriverNode(LifecycleNode):
     def _poll_curves(self) -> None:
         """Ask simulation_node for the V(p) curves until they arrive (it may start after us)."""
         if self._curves is not None:
-            self.destroy_timer(self._curves_timer)
+            if self._curves_timer is not None:
+                self.destroy_timer(self._curves_timer)
             self._curves_timer = None
         elif not self._curves_client.service_is_ready():
             self._curves_service_seen = None
@@ -463,7 +473,7 @@ class ValveDriverNode(LifecycleNode):
             future = self._curves_client.call_async(GetVolumeCurves.Request(samples=0))
             future.add_done_callback(self._on_curves)
 
-    def _on_curves(self, future) -> None:  # type: ignore[no-untyped-def]
+    def _on_curves(self, future: Future[GetVolumeCurves.Response]) -> None:
         # Pending until the curves are stored: the poll timer, which runs meanwhile, would
         # otherwise ask again while this answer is being turned into a driver.
         try:
@@ -472,7 +482,8 @@ class ValveDriverNode(LifecycleNode):
                 self.get_logger().error(f"V(p) curves: {getattr(response, 'message', 'no answer')}")
                 return
             try:
-                curves = [VolumeCurve(list(c.pressures), list(c.volumes)) for c in response.curves]
+                curves = [VolumeCurve(np.array(c.pressures, dtype=np.float64), np.array(c.volumes, dtype=np.float64))
+                          for c in response.curves]
             except PneuError as exc:
                 self.get_logger().error(f"V(p) curves: {exc}")
                 return
@@ -488,7 +499,8 @@ class ValveDriverNode(LifecycleNode):
         self._superseded, self._driver = self._driver or self._superseded, None
 
     def _rebuild_driver(self) -> None:
-        if self._client is None or self._table is None or self._curves is None or self._limits is None:
+        if (self._client is None or self._table is None or self._curves is None or self._limits is None
+                or self._calibration is None):
             return
         names = list(self._table.chamber_names)
         if self._curve_names is not None and any(self._curve_names) and self._curve_names != names:
@@ -513,8 +525,9 @@ class ValveDriverNode(LifecycleNode):
             # "ready" once per driver; a rebuild (new limits, the same design again) only updates it.
             self.get_logger().info(f"{'ready' if old is None else 'updated'}: {len(self._table.chamber_names)} "
                                    f"chamber(s), {len(self._table.target_names)} target(s)")
-            supply = self._calibration.supply_pressure  # type: ignore[union-attr]
-            beyond = [name for name, row in zip(self._table.target_names, self._table.pressures) if row.max() > supply]
+            supply = self._calibration.supply_pressure
+            beyond = [name for name, row in zip(self._table.target_names, self._table.pressures, strict=True)
+                      if row.max() > supply]
             if beyond:
                 self.get_logger().warning(
                     f"target(s) {', '.join(beyond)} ask up to {self._table.pressures.max() / 1e3:.1f} kPa gauge, above "
@@ -676,8 +689,9 @@ class ValveDriverNode(LifecycleNode):
         values: list[tuple[str, object]] = [("lifecycle_state", lifecycle_state)]
         if link is not None and state is not None:
             values += [
-                ("link_state", names.get(link.state, "?")), ("rtt_s", f"{link.rtt:.4f}"), ("crc_errors", link.crc_errors),
-                ("nacks", link.nacks), ("heartbeat_age_s", f"{link.heartbeat_age:.3f}"),
+                ("link_state", names.get(link.state, "?")), ("rtt_s", f"{link.rtt:.4f}"),
+                ("crc_errors", link.crc_errors), ("nacks", link.nacks),
+                ("heartbeat_age_s", f"{link.heartbeat_age:.3f}"),
                 ("firmware_version", link.firmware_version), ("fault_flags", state.fault_flags)]
         values += [("vent", self._vent_error or "ok"), ("estopped", self._estopped),
                    ("implausible_sensors", ", ".join(self._implausible_sensors) or "none"),

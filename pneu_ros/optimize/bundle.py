@@ -33,17 +33,20 @@ import os
 import re
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..atomic import atomic_path, write_text_atomic
+from ..atomic import atomic_path, recover_before_reading, write_text_atomic
 from ..errors import InputError
 from ..mesh.tetmesh import TetMesh
 from .optimizer import DesignResult
 from .params import OptimizeParams
 from .problem import DesignProblem
+
+if TYPE_CHECKING:
+    from ..fem.equilibrium import EquilibriumSolver
 
 DESIGN_JSON = "design.json"
 SIMULATION_NPZ = "simulation.npz"
@@ -108,7 +111,8 @@ def write_design_bundle(directory: str | os.PathLike[str], problem: DesignProble
         "youngs_modulus": result.tet_modulus,
         "poisson_ratio": (problem.materials.poisson_of(result.tet_modulus) if result.tet_poisson is None
                           else result.tet_poisson),
-        "lame": np.array(lame), "element": np.array(element), "outer_faces": problem.outer_faces, "n_outer": np.array(problem.n_outer),
+        "lame": np.array(lame), "element": np.array(element), "outer_faces": problem.outer_faces,
+        "n_outer": np.array(problem.n_outer),
         "fixed": fixed, "tet_kind": kind, "tet_group": problem.materials.group,
         "n_chambers": np.array(len(problem.chamber_faces)), "pressures": result.pressures,
     }
@@ -122,12 +126,13 @@ def write_design_bundle(directory: str | os.PathLike[str], problem: DesignProble
         arrays[f"equilibrium_{j}"] = np.asarray(x, dtype=np.float64)
     with atomic_path(d / SIMULATION_NPZ) as tmp:
         with open(tmp, "wb") as handle:
-            np.savez_compressed(handle, **arrays)
+            # mypy checks the ** values against allow_pickle: bool too (no key here is allow_pickle).
+            np.savez_compressed(handle, **arrays)  # type: ignore[arg-type]
     write_tet_mesh(d / MESH_VTU, mesh, cell_data={"youngs_modulus": result.tet_modulus, "kind": kind,
                                                   "group": problem.materials.group})
     names = list(problem.target_names) or [f"target_{j}" for j in range(len(problem.targets))]
     chamber_names = list(problem.chamber_names) or [f"chamber_{i}" for i in range(len(problem.chamber_faces))]
-    for name, outer in zip(names, result.outer_positions):
+    for name, outer in zip(names, result.outer_positions, strict=True):
         write_surface(d / simulated_surface_name(name), outer, problem.outer_faces, units="mm")
     write_text_atomic(d / LOG_JSON, json.dumps(_jsonable(list(result.log)), indent=1) + "\n")
     if picture:
@@ -234,8 +239,11 @@ class DesignBundle:
 
 
 def load_design_bundle(directory: str | os.PathLike[str]) -> DesignBundle:
-    """Read a bundle written by :func:`write_design_bundle`; a bad bundle is an InputError."""
+    """Read a bundle written by :func:`write_design_bundle`; a bad bundle is an InputError. A
+    bundle whose writer was killed between its two renames is recovered first
+    (:func:`pneu_ros.atomic.recover_directory`)."""
     d = Path(directory)
+    recover_before_reading(d)
     json_path, npz_path = d / DESIGN_JSON, d / SIMULATION_NPZ
     for p in (json_path, npz_path):
         if not p.is_file():
@@ -278,7 +286,7 @@ def bundle_checksum(path: str | os.PathLike[str]) -> str:
     return digest.hexdigest()
 
 
-def _bundle_solver(bundle: DesignBundle, element: str | None = None):  # type: ignore[no-untyped-def]
+def _bundle_solver(bundle: DesignBundle, element: str | None = None) -> EquilibriumSolver:
     from ..fem.equilibrium import EquilibriumSolver
     from ..fem.quadratic import elastic_model
 
@@ -304,7 +312,8 @@ def simulate_bundle(bundle: DesignBundle, pressures: ArrayLike, fem_params: Any 
     solver = _bundle_solver(bundle)
     if not np.any(p):
         rest = bundle.mesh.vertices
-        return (rest if whole_mesh else rest[: bundle.n_outer]).copy(), solver.chamber_volumes(solver.model.rest_vertices), True
+        rest_volumes = solver.chamber_volumes(solver.model.rest_vertices)
+        return (rest if whole_mesh else rest[: bundle.n_outer]).copy(), rest_volumes, True
     params = fem_params or FemParams()
     if x0 is not None:
         result = solver.solve(p, x0, params)

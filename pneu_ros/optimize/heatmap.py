@@ -23,12 +23,12 @@ def write_error_heatmap(path: str | os.PathLike[str], simulated: Sequence[NDArra
     import matplotlib.pyplot as plt
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    errors = [vertex_errors(s, t, faces) for s, t in zip(simulated, targets)]
+    errors = [vertex_errors(s, t, faces) for s, t in zip(simulated, targets, strict=True)]
     top = max(float(max(e.max() for e in errors)), 1e-9) * 1e3
     k = len(simulated)
     fig = plt.figure(figsize=(4.2 * k + 1.2, 4.6), dpi=110)
     cmap = plt.get_cmap("jet")
-    for j, (shape, target, error, name) in enumerate(zip(simulated, targets, errors, names)):
+    for j, (shape, target, error, name) in enumerate(zip(simulated, targets, errors, names, strict=True)):
         ax = fig.add_subplot(1, k, j + 1, projection="3d")
         face_error = error[faces].mean(axis=1) * 1e3
         tri = shape[faces] * 1e3
@@ -36,7 +36,7 @@ def write_error_heatmap(path: str | os.PathLike[str], simulated: Sequence[NDArra
         ax.add_collection3d(collection)
         lo, hi = tri.reshape(-1, 3).min(axis=0), tri.reshape(-1, 3).max(axis=0)
         centre, half = (lo + hi) / 2, (hi - lo).max() / 2
-        for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
+        for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre, strict=True):
             setter(c - half, c + half)
         ax.set_box_aspect((1, 1, 1))
         ax.view_init(elev=18, azim=-60)

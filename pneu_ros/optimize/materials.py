@@ -9,7 +9,8 @@ the useful range of β evenly over the orders of magnitude between the two mater
 Poisson's ratio follows the same blend (not in the paper, which uses one ν): a tet whose E
 lies a fraction :math:`w = (E - E_\text{soft})/(E_\text{stiff} - E_\text{soft})` of the way to the
 stiff material gets :math:`\nu = \nu_\text{soft} + w\,(\nu_\text{stiff} - \nu_\text{soft})`, so
-:math:`\partial\nu/\partial t = (\nu_\text{stiff}-\nu_\text{soft})/(E_\text{stiff}-E_\text{soft})\,\partial E/\partial t`.
+:math:`\partial\nu/\partial t = (\nu_\text{stiff}-\nu_\text{soft})/(E_\text{stiff}-E_\text{soft})
+\,\partial E/\partial t`.
 With the linear law w = β; equal ν at both ends gives the paper's single ν.
 
 Tets outside every group keep a fixed modulus: always-rigid tets E_stiff, the rest E_soft

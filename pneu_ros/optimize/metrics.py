@@ -23,7 +23,8 @@ def vertex_areas(vertices: NDArray[np.float64], faces: NDArray[np.int64], n_vert
     f = np.asarray(faces, dtype=np.int64)
     n = len(vertices) if n_vertices is None else n_vertices
     areas = triangle_areas(vertices, f)
-    return np.bincount(f.ravel(), weights=np.repeat(areas / 3.0, 3), minlength=n)
+    # numpy's stub types bincount as intp, even with float weights.
+    return np.bincount(f.ravel(), weights=np.repeat(areas / 3.0, 3), minlength=n)  # type: ignore[return-value]
 
 
 def bbox_diagonal(vertices: NDArray[np.float64]) -> float:

@@ -22,7 +22,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,6 +32,9 @@ from ..fem.params import FemParams
 from .materials import MaterialMap, kmeans_groups, sigmoid
 from .params import OptimizeParams
 from .problem import DesignProblem, PneumaticObjective, State
+
+if TYPE_CHECKING:
+    from tqdm import tqdm  # imported when a run starts; untyped, so Any to mypy
 
 KIND_SOFT, KIND_RIGID, KIND_FRAME = 0, 1, 2
 
@@ -84,7 +87,7 @@ class DesignResult:
     tet_poisson: NDArray[np.float64] | None = None
 
 
-def _progress(total: int, quiet: bool):  # type: ignore[no-untyped-def]
+def _progress(total: int, quiet: bool) -> tqdm:
     from tqdm import tqdm
 
     return tqdm(total=total, desc="optimize", unit="it", file=sys.stderr,
@@ -156,7 +159,7 @@ def optimize_problem(problem: DesignProblem, params: OptimizeParams = OptimizePa
                     # worse minimum, Hausdorff 6.5e-3 instead of 5.8e-3.)
                     step, damping, limited = steps.step(damping)
                     used = damping
-                    predicted = -(2.0 * g @ step + step @ h @ step)
+                    predicted = -float(2.0 * g @ step + step @ h @ step)
                     trial = objective.retract(base, step, linearization)
                     trial_value = objective.objective(trial) if trial is not None else float("inf")
                     if callback is not None:
@@ -296,7 +299,8 @@ def _log_entry(objective: PneumaticObjective, state: State, iteration: int, valu
     match, energy = objective.objective_terms(state)
     return {
         "iteration": iteration, "objective": value, "match": match, "energy": energy,
-        "hausdorff": objective.hausdorff(state, objective.params.progress_hausdorff_samples), "step": step, "damping": damping,
+        "hausdorff": objective.hausdorff(state, objective.params.progress_hausdorff_samples),
+        "step": step, "damping": damping,
         "rejected_steps": rejections,
         "newton_iterations": [int(e.newton_iterations) for e in state.equilibria],
         "pressures": objective.pressures(state).tolist(),

@@ -124,7 +124,7 @@ class OptimizeParams:
                      non_negative=("alpha", "probe_pressure", "max_pressure"))
 
     @classmethod
-    def from_config(cls, section: Mapping[str, Any] | None) -> "OptimizeParams":
+    def from_config(cls, section: Mapping[str, Any] | None) -> OptimizeParams:
         """Build from the ``optimize:`` mapping of ``design.yaml`` (unknown keys refused)."""
         from ..config import build_params
 

@@ -23,7 +23,8 @@ class PosePicture:
     target_vertices: NDArray[np.float64] | None = None
 
 
-def draw_pose(pose: PosePicture, path: str | os.PathLike[str], rest_vertices: NDArray[np.float64] | None = None) -> Path:
+def draw_pose(pose: PosePicture, path: str | os.PathLike[str],
+              rest_vertices: NDArray[np.float64] | None = None) -> Path:
     """Two views of the predicted surface, coloured by the distance (mm) of each vertex to the
     target's vertex, with the target (or, without one, the rest shape) as a faint wireframe, so
     that where the object falls short shows at a glance. Written atomically as PNG."""
@@ -52,7 +53,7 @@ def draw_pose(pose: PosePicture, path: str | os.PathLike[str], rest_vertices: ND
             ax.add_collection3d(Poly3DCollection(r[faces], facecolor=(0, 0, 0, 0), edgecolor=(0.3, 0.3, 0.3, 0.15),
                                                  linewidths=0.2))
         ax.add_collection3d(Poly3DCollection(v[faces], facecolors=cmap(face_error / vmax), edgecolor="none"))
-        for axis, c in zip("xyz", center):
+        for axis, c in zip("xyz", center, strict=True):
             getattr(ax, f"set_{axis}lim")(c - radius, c + radius)
             getattr(ax, f"set_{axis}label")(f"{axis} (mm)")
         ax.view_init(elev=elev, azim=azim)

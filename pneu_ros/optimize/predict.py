@@ -96,7 +96,7 @@ class ShapePredictor:
         floating = not self.bundle.fixed.any() and not at_rest
         placed = [rigid_align(vertices, t) if floating else vertices for t in targets]
         # Vertex correspondence makes the mean vertex distance a cheap ranking; Hausdorff only for the winner.
-        ranking = [float(np.linalg.norm(x - t, axis=1).mean()) for x, t in zip(placed, targets)]
+        ranking = [float(np.linalg.norm(x - t, axis=1).mean()) for x, t in zip(placed, targets, strict=True)]
         nearest = int(np.argmin(ranking))
         faces = self.bundle.outer_faces
         mismatch = hausdorff_distance(placed[nearest], faces, targets[nearest], faces,
@@ -135,7 +135,8 @@ class ShapePredictor:
             start = time.perf_counter()
             curves = []
             for chamber in range(self.n_chambers):
-                top = max(min_max_pressure, max_pressure_factor * float(self.bundle.pressures[:, chamber].max(initial=0.0)))
+                design_top = float(self.bundle.pressures[:, chamber].max(initial=0.0))
+                top = max(min_max_pressure, max_pressure_factor * design_top)
                 pressures = np.linspace(0.0, top, samples)
                 volumes = np.asarray(volume_pressure_curve(self.bundle, chamber, pressures.tolist()))
                 ok = np.isfinite(volumes)
@@ -146,7 +147,7 @@ class ShapePredictor:
             self.curves_note = f"swept in {time.perf_counter() - start:.1f} s{note}"
             if cache:
                 document = {"curves": [{"chamber": name, "pressures": p.tolist(), "volumes": v.tolist()}
-                                       for name, (p, v) in zip(self.bundle.chamber_names, curves)],
+                                       for name, (p, v) in zip(self.bundle.chamber_names, curves, strict=True)],
                             "sweep": sweep}
                 try:
                     write_text_atomic(path, json.dumps(document, indent=1) + "\n")

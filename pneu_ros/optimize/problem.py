@@ -10,8 +10,10 @@ placement is not determined by its pressures.
 Objective, dimensionless (this is the unit scaling that keeps the two terms commensurate):
 
 .. math::
-    \Phi = \sum_j \underbrace{\sum_b \tilde s_b \,\lVert x^{(j)}_b - X^{(j)}_b\rVert^2 / L^2}_{\tilde W^{(j)}_\text{match}}
-         + \alpha \sum_j \Bigl(\underbrace{E_\text{elas}(x^{(j)}_\text{eq}) / (E_\text{soft} V)}_{\tilde E^{(j)}}\Bigr)^2,
+    \Phi = \sum_j \underbrace{\sum_b \tilde s_b \,\lVert x^{(j)}_b - X^{(j)}_b\rVert^2 / L^2}
+                             _{\tilde W^{(j)}_\text{match}}
+         + \alpha \sum_j \Bigl(\underbrace{E_\text{elas}(x^{(j)}_\text{eq}) / (E_\text{soft} V)}
+                                          _{\tilde E^{(j)}}\Bigr)^2,
 
 with L the rest outer surface's bounding-box diagonal, :math:`\tilde s_b = s_b / A` the paper's
 vertex areas (one third of the one-ring) over the total area A, and V the material volume.
@@ -23,7 +25,8 @@ position errors and one energy entry), which Gauss–Newton / Levenberg–Marqua
 Jacobian at equilibrium (Appendix A). With :math:`A = \partial^2 E_\text{sys}/\partial x^2` (the
 paper's :math:`-K`, *unprojected*, on the free dofs):
 :math:`\partial x/\partial p_c = A^{-1}\,\partial V_c/\partial x` and
-:math:`\partial x/\partial t_g = -A^{-1} \sum_{\text{tet}\in g} (\partial\nabla E_\text{elas}/\partial E_\text{tet})\, dE_g/dt_g`,
+:math:`\partial x/\partial t_g = -A^{-1} \sum_{\text{tet}\in g}
+(\partial\nabla E_\text{elas}/\partial E_\text{tet})\, dE_g/dt_g`,
 where the sum over a group comes from ``ElasticModel.material_derivatives`` with each tet's
 dE/dt and dν/dt (exact for either element). A is factorized at most once per target per iteration (usually not at all:
 the equilibrium solve's last Newton factorization is reused, see :meth:`_newton_factor`), and
@@ -36,6 +39,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
+from typing import Any, Protocol
 
 import numpy as np
 import scipy.sparse as sp
@@ -99,6 +103,12 @@ class DesignProblem:
         return int(len(self.targets[0]))
 
 
+class Factorization(Protocol):
+    """A factorized equilibrium Hessian on the free dofs: :class:`SparseSPDSolver` or a copy of its factor."""
+
+    def solve(self, rhs: NDArray[np.float64]) -> NDArray[np.float64]: ...
+
+
 @dataclasses.dataclass
 class State:
     """A point of the optimization: unknowns and the equilibria they give (mutable, internal)."""
@@ -110,7 +120,7 @@ class State:
     equilibria: list[EquilibriumResult]
     model: ElasticModel
     # Per target, the factorized equilibrium Hessian left by the Newton solve (or None).
-    factors: list[object | None] = dataclasses.field(default_factory=list)
+    factors: list[Factorization | None] = dataclasses.field(default_factory=list)
 
 
 def rotation_from_vector(omega: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -121,12 +131,12 @@ def rotation_from_vector(omega: NDArray[np.float64]) -> NDArray[np.float64]:
 class _FactorCopy:
     """A CHOLMOD factor kept beyond the solver that made it (``solve(B)`` like SparseSPDSolver)."""
 
-    def __init__(self, factor: object) -> None:
+    def __init__(self, factor: Any) -> None:  # a sksparse.cholmod Factor (untyped)
         self._factor = factor
 
     def solve(self, rhs: NDArray[np.float64]) -> NDArray[np.float64]:
         b = np.asarray(rhs, dtype=np.float64)
-        return np.asarray(self._factor(b)).reshape(b.shape)  # type: ignore[operator]
+        return np.asarray(self._factor(b)).reshape(b.shape)
 
 
 class _GeneralSolver:
@@ -162,7 +172,7 @@ class Linearization:
 
     hessian: NDArray[np.float64]
     gradient: NDArray[np.float64]
-    factors: list[object]
+    factors: list[Factorization]
     rhs: list[RightHandSides]
     indefinite: int
 
@@ -247,7 +257,8 @@ class PneumaticObjective:
         t = (np.full(self.n_groups, np.log(self.params.initial_beta) - np.log1p(-self.params.initial_beta))
              if logits is None else np.asarray(logits, dtype=np.float64).copy())
         q = (np.zeros((self.n_targets, self.n_chambers)) if pressures is None
-             else np.asarray(pressures, dtype=np.float64).reshape(self.n_targets, self.n_chambers) / self.pressure_scale)
+             else np.asarray(pressures, dtype=np.float64).reshape(self.n_targets, self.n_chambers)
+                  / self.pressure_scale)
         if np.any(q < 0) or np.any(q > self.scaled_pressure_bound):
             raise InputError(f"optimize: initial pressures must lie in [0, optimize.max_pressure = "
                              f"{self.params.max_pressure:g}] Pa gauge")
@@ -269,7 +280,7 @@ class PneumaticObjective:
         model = self.model.with_material(materials.tet_modulus(logits), materials.tet_poisson(logits))
         fem_params = self.trial_fem_params if trial else self.fem_params
         equilibria = []
-        factors: list[object | None] = []
+        factors: list[Factorization | None] = []
         for j in range(self.n_targets):
             guess = None if guesses is None else guesses[j]
             pressures = scaled_pressures[j] * self.pressure_scale
@@ -280,7 +291,7 @@ class PneumaticObjective:
             factors.append(self._newton_factor(result))
         return State(logits, scaled_pressures, rotations, translations, equilibria, model, factors)
 
-    def _newton_factor(self, result: EquilibriumResult) -> object | None:
+    def _newton_factor(self, result: EquilibriumResult) -> Factorization | None:
         """A copy of the last Newton factorization of ``result``'s solve, if it can stand in for
         the Hessian at the equilibrium.
 
@@ -352,9 +363,10 @@ class PneumaticObjective:
                 for j, target in enumerate(self.problem.targets)]
 
     # --- Jacobian -------------------------------------------------------------------------------
-    def _factorize(self, j: int, state: State, exact: bool = False) -> tuple[object, bool]:
-        if not exact and state.factors and state.factors[j] is not None:
-            return state.factors[j], False
+    def _factorize(self, j: int, state: State, exact: bool = False) -> tuple[Factorization, bool]:
+        reused = state.factors[j] if not exact and state.factors else None
+        if reused is not None:
+            return reused, False
         p = state.scaled_pressures[j] * self.pressure_scale
         data = self.solver.upper_hessian_data(state.equilibria[j].x, p, state.model)
         reduced = self.template.copy()
@@ -383,7 +395,7 @@ class PneumaticObjective:
                                     for f in self.problem.chamber_faces])
         return RightHandSides(material, pressure, energy)
 
-    def target_jacobian(self, j: int, state: State, factor: object,
+    def target_jacobian(self, j: int, state: State, factor: Factorization,
                         rhs: RightHandSides) -> NDArray[np.float64]:
         """Target j's residual Jacobian ``(3*n_outer + 1, n_local)`` over :meth:`columns`."""
         material, pressure = rhs.material, rhs.pressure

@@ -200,7 +200,8 @@ def _bounded_logits(beta: NDArray[np.float64], bound: float) -> NDArray[np.float
     return np.clip(logit(np.clip(beta, 1e-300, 1 - 1e-16)), -bound, bound)
 
 
-def _entry_logit(palette: Palette, entry: NDArray[np.int64], materials: MaterialMap, bound: float) -> NDArray[np.float64]:
+def _entry_logit(palette: Palette, entry: NDArray[np.int64], materials: MaterialMap,
+                 bound: float) -> NDArray[np.float64]:
     """The logit t of each palette entry's modulus under the interpolation law, within ±bound."""
     return _bounded_logits(materials.beta_of(palette.youngs_moduli[entry]), bound)
 
@@ -265,7 +266,8 @@ def _snap_schedule(problem: DesignProblem, continuous: DesignResult, palette: Pa
         if len(free_groups):
             logits[free_groups] = _bounded_logits(result.beta, bound)
         pressures = result.pressures
-        rounds.append({"schedule": n_rounds, "round": k, "snapped_groups": int(n_groups - len(free_groups)), "free_groups": len(free_groups),
+        rounds.append({"schedule": n_rounds, "round": k, "snapped_groups": int(n_groups - len(free_groups)),
+                       "free_groups": len(free_groups),
                        "iterations": result.iterations, "stop_reason": result.stop_reason,
                        "hausdorff": list(result.hausdorff), "seconds": result.seconds,
                        "cpu_seconds": result.cpu_seconds})

@@ -143,6 +143,10 @@ def _bulk(values: NDArray[np.float64], volumes: NDArray[np.float64]) -> float:
     return float(values[order][min(int(np.searchsorted(share, 1.0 - BULK_SHARE)), len(values) - 1)])
 
 
+def _point(xyz: NDArray[np.float64]) -> tuple[float, float, float]:
+    return float(xyz[0]), float(xyz[1]), float(xyz[2])
+
+
 def _safety(limit: float, load: float) -> float:
     return limit / load if limit > 0 and load > 0 else float("inf")
 
@@ -168,7 +172,7 @@ def assess_strength(model: Any, positions: Sequence[ArrayLike], target_names: Se
     centroids = mesh.vertices[mesh.tets].mean(axis=1)
     volumes = mesh.volumes
     entries = []
-    for name, x in zip(target_names, positions):
+    for name, x in zip(target_names, positions, strict=True):
         stretch, stress = largest_stretch_and_stress(model, x)
         for k in np.unique(material):
             tets = np.flatnonzero(material == k)
@@ -178,9 +182,9 @@ def assess_strength(model: Any, positions: Sequence[ArrayLike], target_names: Se
             entries.append(MaterialStrength(
                 target=str(name), material=entry.name, n_tets=len(tets),
                 stretch=float(stretch[i_stretch]), stretch_tet=i_stretch,
-                stretch_position=tuple(float(c) for c in centroids[i_stretch]),  # type: ignore[arg-type]
+                stretch_position=_point(centroids[i_stretch]),
                 stress=float(stress[i_stress]), stress_tet=i_stress,
-                stress_position=tuple(float(c) for c in centroids[i_stress]),  # type: ignore[arg-type]
+                stress_position=_point(centroids[i_stress]),
                 elongation_at_break=entry.elongation_at_break, tensile_strength=entry.tensile_strength,
                 stretch_factor=_safety(entry.elongation_at_break, float(stretch[i_stretch]) - 1.0),
                 stress_factor=_safety(entry.tensile_strength, float(stress[i_stress])),

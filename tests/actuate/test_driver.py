@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pneu_ros.actuate.client import ValveArrayClient
+from pneu_ros.actuate.client import CommandRefused, ValveArrayClient
 from pneu_ros.actuate.driver import PoseDriver, PressureTable
 from pneu_ros.actuate.model import CalibrationParams, InflationModel, synthetic_volume_curve
 from pneu_ros.actuate.protocol import Limits, MessageType
@@ -78,7 +78,8 @@ def test_inflate_cut_short_is_credited_for_the_elapsed_part():
     p_cut = model.pressure_after(0, 0.0, "inflate", cut)
     assert second.pulses[0].ms == model.command_ms(0, p_cut, 30e3)[0]
     # Before any replacement, the reported estimate is where the pulse ends in full.
-    assert second.estimated_pressures[0] == pytest.approx(model.pressure_after(0, p_cut, "inflate", second.pulses[0].ms))
+    full_pulse_end = model.pressure_after(0, p_cut, "inflate", second.pulses[0].ms)
+    assert second.estimated_pressures[0] == pytest.approx(full_pulse_end)
 
 
 def test_refused_frame_leaves_the_previous_pulse_running():
@@ -88,7 +89,7 @@ def test_refused_frame_leaves_the_previous_pulse_running():
     transport.emulator.limits = Limits(max_pulse_ms=1, inflate_budget_ms=10000, full_vent_ms=1500)
     driver.observer.assume(0, 0.0)
     step(clock, transport, 0.001)
-    with pytest.raises(Exception):
+    with pytest.raises(CommandRefused, match="PULSE_CAP"):
         driver.go_to(1)  # the device refuses a pulse above its (now 1 ms) cap
     # The first pulse keeps running: the estimate reaches its full end pressure.
     step(clock, transport, 1.0)

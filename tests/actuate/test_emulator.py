@@ -201,7 +201,10 @@ def test_random_frames_never_break_interlocks():
         n = int(rng.integers(1, 4))
         body = bytearray()
         for _ in range(n):
-            body += bytes([int(rng.integers(0, 9)), int(rng.integers(0, 4))]) + int(rng.integers(0, 2500)).to_bytes(2, "little")
+            # Drawn in the order of the PULSE item's fields: chamber, action, duration (ms, 2 bytes).
+            chamber, action = int(rng.integers(0, 9)), int(rng.integers(0, 4))
+            duration = int(rng.integers(0, 2500)).to_bytes(2, "little")
+            body += bytes([chamber, action]) + duration
         msg = int(rng.choice([MessageType.PULSE] * 8 + [MessageType.VENT, MessageType.HEARTBEAT]))
         emu.feed(encode_frame(k, msg, bytes(body) if msg == MessageType.PULSE else b""), now)
     emu.advance(now + 3_000_000)

@@ -93,7 +93,8 @@ def test_quadrature_and_time_integration_agree():
     # Adiabatic filling heats the gas: the pressure rises faster than isothermal.
     assert t < flow_time(5e3, 35e3, curve, CalibrationParams(supply_pressure=TANK))
     # Choked flow at first: the early rise is nearly linear in time.
-    early = inflation_response(np.array([0.01, 0.02]), curve, CalibrationParams(supply_pressure=TANK, valve_dead_time=0.0))
+    early = inflation_response(np.array([0.01, 0.02]), curve,
+                               CalibrationParams(supply_pressure=TANK, valve_dead_time=0.0))
     assert early[1] / early[0] == pytest.approx(2.0, rel=0.1)
 
 
@@ -111,7 +112,8 @@ def test_volume_curve_callable_and_errors():
 
 
 def test_refusals_and_input_errors():
-    model = InflationModel(synthetic_volume_curve(), CalibrationParams(supply_pressure=TANK), 2, max_pulse_ms=100, full_vent_ms=1500)
+    model = InflationModel(synthetic_volume_curve(), CalibrationParams(supply_pressure=TANK), 2,
+                           max_pulse_ms=100, full_vent_ms=1500)
     state = PressureObserver(model).state
     with pytest.raises(RefusedError, match="above the supply pressure"):
         model.durations([60e3, 0.0], state)
@@ -173,5 +175,7 @@ def test_a_full_vent_too_short_to_empty_a_chamber_is_refused():
     # 100 ms is above the firmware's floor, but leaves ~18 kPa of a 50 kPa charge: the observer
     # and the firmware's budget would count such a "full vent" as empty.
     with pytest.raises(InputError, match="full_vent_ms: 100 ms of exhaust leaves chamber 0 at"):
-        InflationModel(synthetic_volume_curve(), CalibrationParams(supply_pressure=TANK), 2, max_pulse_ms=2000, full_vent_ms=100)
-    InflationModel(synthetic_volume_curve(), CalibrationParams(supply_pressure=TANK), 2, max_pulse_ms=2000, full_vent_ms=1500)
+        InflationModel(synthetic_volume_curve(), CalibrationParams(supply_pressure=TANK), 2,
+                       max_pulse_ms=2000, full_vent_ms=100)
+    InflationModel(synthetic_volume_curve(), CalibrationParams(supply_pressure=TANK), 2,
+                   max_pulse_ms=2000, full_vent_ms=1500)

@@ -26,7 +26,7 @@ def test_scene_gives_the_papers_chamber_count(name: str) -> None:
     assert layout.n_chambers == PAPER_CHAMBERS[name]
     # Each chamber inflates towards a different target; with K targets and K chambers, all.
     assert len(set(layout.chamber_inflating_target)) == layout.n_chambers
-    for relative, target in zip(layout.chamber_volume_changes, layout.chamber_inflating_target):
+    for relative, target in zip(layout.chamber_volume_changes, layout.chamber_inflating_target, strict=True):
         assert relative[target] > 0.01
 
 
@@ -68,7 +68,7 @@ def test_labels_rigid_regions_and_strain_field() -> None:
     assert centroids[labels == 0, 0].mean() > 0.01 and centroids[labels == 0, 2].mean() < -0.005
     assert layout.fixed.sum() > 0.5 * len(layout.fixed)
     for (v, f), directions, eigenvalues in zip(layout.chamber_surfaces, layout.chamber_strain_directions,
-                                               layout.chamber_strain_eigenvalues):
+                                               layout.chamber_strain_eigenvalues, strict=True):
         assert directions.shape == (len(f), 2, 3) and eigenvalues.shape == (len(f), 2)
         assert np.allclose(np.linalg.norm(directions, axis=2), 1.0)
         normal = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
@@ -94,7 +94,7 @@ def test_deformed_tet_meshes_match_the_targets() -> None:
     layout = layout_of("bending-cylinder")
     n = len(layout.rest_vertices)
     assert np.array_equal(layout.tet_mesh.vertices[:n], layout.rest_vertices)
-    for target, deformed in zip(layout.targets, layout.deformed):
+    for target, deformed in zip(layout.targets, layout.deformed, strict=True):
         assert np.allclose(deformed[:n], target, rtol=0, atol=1e-12)
         from pneu_ros.mesh import signed_tet_volumes
 
@@ -114,7 +114,7 @@ def test_save_load_round_trip_and_files(tmp_path) -> None:  # type: ignore[no-un
         text = (tmp_path / f"chamber_{i}.obj").read_text()
         first = [float(x) for x in text.splitlines()[0].split()[1:]]
         assert max(abs(x) for x in first) > 1.0  # mm on disk
-    for name, deformed in zip(layout.target_names, layout.deformed):
+    for name, deformed in zip(layout.target_names, layout.deformed, strict=True):
         vtu = meshio.read(tmp_path / f"deformed_{name}.vtu")
         assert np.allclose(vtu.points, deformed * 1e3)
         assert {"F", "volume_change", "label", "relative_volume_change"} <= set(vtu.cell_data)
@@ -126,9 +126,9 @@ def test_save_load_round_trip_and_files(tmp_path) -> None:  # type: ignore[no-un
     assert loaded.n_chambers == layout.n_chambers and loaded.target_names == layout.target_names
     assert np.array_equal(loaded.tet_label, layout.tet_label)
     assert np.array_equal(loaded.tet_mesh.tets, layout.tet_mesh.tets)
-    for (a, b), (c, d) in zip(loaded.chamber_surfaces, layout.chamber_surfaces):
+    for (a, b), (c, d) in zip(loaded.chamber_surfaces, layout.chamber_surfaces, strict=True):
         assert np.array_equal(a, c) and np.array_equal(b, d)
-    for a, b in zip(loaded.chamber_strain_directions, layout.chamber_strain_directions):
+    for a, b in zip(loaded.chamber_strain_directions, layout.chamber_strain_directions, strict=True):
         assert np.array_equal(a, b)
     assert loaded.min_wall_thickness == layout.min_wall_thickness
 

@@ -170,8 +170,8 @@ def test_save_load_round_trip(tmp_path, cylinder) -> None:  # type: ignore[no-un
     assert np.array_equal(loaded.tet_kind, design.tet_kind)
     assert np.array_equal(loaded.tet_group, design.tet_group)
     assert loaded.n_groups == design.n_groups
-    assert all(np.array_equal(a, b) for a, b in zip(loaded.chamber_faces, design.chamber_faces))
-    assert all(np.array_equal(a, b) for a, b in zip(loaded.targets, design.targets))
+    assert all(np.array_equal(a, b) for a, b in zip(loaded.chamber_faces, design.chamber_faces, strict=True))
+    assert all(np.array_equal(a, b) for a, b in zip(loaded.targets, design.targets, strict=True))
     assert loaded.target_names == design.target_names and loaded.chamber_names == design.chamber_names
     assert loaded.table1() == design.table1()
     import meshio

@@ -146,7 +146,7 @@ def test_no_frame_on_the_wall_between_two_chambers() -> None:
     layout = make_synthetic_layout("stretch", two_chambers=True)
     frame = build_frame_from_layout(layout)
     assert frame.n_groups > 0
-    for c, ch in enumerate(frame.chambers):
+    for c, _ch in enumerate(frame.chambers):
         other = frame.chambers[1 - c]
         mine = (frame.node_chamber == c) & (frame.node_group >= 0)
         d_other = surface_distance(other.vertices, other.faces, frame.node_surface[mine])

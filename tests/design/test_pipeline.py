@@ -21,7 +21,8 @@ FAST = FAST_DESIGN_OVERRIDES + FAST_PALETTE_OVERRIDES
 @pytest.fixture(scope="module")
 def scene_files(tmp_path_factory):
     """The coarse scene written as mm OBJ files, and read back (so the CLI sees the same arrays)."""
-    rest, (target,) = write_scene_surfaces(make_scene("cylinder-stretch", coarse=True), tmp_path_factory.mktemp("scene"))
+    scene = make_scene("cylinder-stretch", coarse=True)
+    rest, (target,) = write_scene_surfaces(scene, tmp_path_factory.mktemp("scene"))
     return rest, target
 
 
@@ -158,7 +159,8 @@ def test_read_design_inputs_refuses_in_one_line_naming_the_file(tmp_path) -> Non
     dented = ball.copy()
     dented[ball[:, 0] > 0.015] += np.array([-0.0437, 0.0013, 0.0007])  # pushes a cap through the far side
     write_surface(tmp_path / "dented.obj", dented, faces)
-    with pytest.raises(InputError, match=r"dented.obj: the surface intersects itself \(\d+ triangles involved; one at "):
+    with pytest.raises(InputError,
+                       match=r"dented.obj: the surface intersects itself \(\d+ triangles involved; one at "):
         read_design_inputs(tmp_path / "ball.obj", [tmp_path / "dented.obj"])
 
 
@@ -169,7 +171,8 @@ def test_read_design_inputs_reads_mm_and_names_bad_files(scene_files, scene, tmp
     np.testing.assert_array_equal(faces, scene.faces)
     assert len(targets) == 2 and names == [target.stem[len("target_"):], target.stem[len("target_"):] + "_2"]
     # Millimetre files read as metres make an object far too large to print: refused, with a hint.
-    with pytest.raises(InputError, match=r"across, too large to print \(is the file in millimetres\? pass --units mm\)"):
+    with pytest.raises(InputError,
+                       match=r"across, too large to print \(is the file in millimetres\? pass --units mm\)"):
         read_design_inputs(rest, [target], units="m")
     fewer = tmp_path / "fewer.obj"
     write_surface(fewer, scene.rest_vertices[:-1], scene.faces[:-3] % (len(scene.rest_vertices) - 1), units="mm")

@@ -111,7 +111,7 @@ def test_cli_scene_list_and_write(tmp_path, capsys) -> None:  # type: ignore[no-
     v, f = read_surface(tmp_path / "heart" / "rest.obj", units="mm")
     assert np.array_equal(f, scene.faces)
     assert np.allclose(v, scene.rest_vertices, rtol=0, atol=1e-12)
-    for target_name, target in zip(scene.target_names, scene.targets):
+    for target_name, target in zip(scene.target_names, scene.targets, strict=True):
         tv, tf = read_surface(tmp_path / "heart" / f"target_{target_name}.obj", units="mm")
         assert np.array_equal(tf, scene.faces) and np.allclose(tv, target, rtol=0, atol=1e-12)
     info = json.loads((tmp_path / "heart" / "scene.json").read_text())

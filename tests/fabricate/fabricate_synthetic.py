@@ -77,7 +77,8 @@ def write_synthetic_bundle(directory, design: FabricationInput, hausdorff: float
     arrays = {
         "vertices": mesh.vertices, "tets": mesh.tets, "region": mesh.region,
         "youngs_modulus": design.youngs_modulus, "poisson_ratio": np.array(design.poisson_ratio),
-        "lame": np.array(design.lame), "element": np.array(design.element), "outer_faces": design.outer_faces, "n_outer": np.array(n_outer),
+        "lame": np.array(design.lame), "element": np.array(design.element), "outer_faces": design.outer_faces,
+        "n_outer": np.array(n_outer),
         "fixed": np.zeros(mesh.n_vertices, dtype=bool), "tet_kind": design.tet_kind, "tet_group": design.tet_group,
         "n_chambers": np.array(len(design.chamber_faces)), "pressures": np.array(design.pressures),
     }

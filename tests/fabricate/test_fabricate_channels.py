@@ -73,7 +73,8 @@ def test_channel_is_open_only_once_the_channel_is_cut_from_the_parts(design):
     assert not blocked["open"] and blocked["samples_in_material"] > 0
     # A centre line that stops inside the object does not reach the outside.
     short = dataclasses.replace(channel, centerline=channel.centerline[: len(channel.centerline) // 2])
-    assert not channel_is_open(short, cut, design.mesh.vertices, design.chamber_faces, design.outer_faces)["ends_outside"]
+    openness = channel_is_open(short, cut, design.mesh.vertices, design.chamber_faces, design.outer_faces)
+    assert not openness["ends_outside"]
 
 
 def test_flood_fill_check_detects_sealed_and_leaking_channels(design):
@@ -98,7 +99,7 @@ def test_two_chambers_channels_avoid_the_other_chamber_and_prefer_stiff_material
     stiff_first = route_channels(two.mesh, two.youngs_modulus, two.tet_kind, two.chamber_faces, two.outer_faces)
     uniform = route_channels(two.mesh, two.youngs_modulus, two.tet_kind, two.chamber_faces, two.outer_faces,
                              ChannelParams(soft_cost=1.0))
-    for channel, plain in zip(stiff_first, uniform):
+    for channel, plain in zip(stiff_first, uniform, strict=True):
         other = [two.chamber_faces[1 - channel.chamber]]
         assert channel_connects(two.mesh, channel.tets, two.chamber_faces[channel.chamber], two.outer_faces, other)
         # The rigid band between the chambers is cheap: the weighted path runs through it,

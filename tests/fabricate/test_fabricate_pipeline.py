@@ -119,7 +119,7 @@ def _air_flood_fill(design, parts, plugs=(), spacing_mm=0.5):
 
     v = design.mesh.vertices * 1e3
     low, high = v.min(axis=0) - 2 * spacing_mm, v.max(axis=0) + 2 * spacing_mm
-    axes = [np.arange(a, b + spacing_mm, spacing_mm) for a, b in zip(low, high)]
+    axes = [np.arange(a, b + spacing_mm, spacing_mm) for a, b in zip(low, high, strict=True)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
     points = grid.reshape(-1, 3)
     solid = np.zeros(len(points), dtype=bool)
@@ -206,7 +206,7 @@ def test_materials_do_not_overlap(written):
     crossed = np.zeros(design.mesh.n_tets, dtype=bool)
     for channel in result.channels:
         crossed[channel.tets] = True  # tets the channel cuts into: their centroids may be air
-    for material, surface in result.parts.items():
+    for material, _surface in result.parts.items():
         inside = np.flatnonzero((result.label == material) & ~crossed)
         sample = centroids[rng.choice(inside, size=min(150, len(inside)), replace=False)]
         for other, other_surface in result.parts.items():

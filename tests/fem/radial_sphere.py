@@ -41,7 +41,7 @@ def inflate_sphere(inner_radius: float, outer_radius: float, pressure: float, mu
         a = (r[1:] - r[:-1]) / length
         if np.any(a <= 0):
             return np.inf, None, None
-        for xi, w in zip(GAUSS_POINTS, GAUSS_WEIGHTS):
+        for xi, w in zip(GAUSS_POINTS, GAUSS_WEIGHTS, strict=True):
             radius = nodes[:-1] * (1 - xi) + nodes[1:] * xi
             b = (r[:-1] * (1 - xi) + r[1:] * xi) / radius
             if np.any(b <= 0):
@@ -56,7 +56,7 @@ def inflate_sphere(inner_radius: float, outer_radius: float, pressure: float, mu
             grad[:-1] += g0
             grad[1:] += g1
 
-            def quad(u, v):
+            def quad(u, v, weight=weight, paa=paa, pab=pab, pbb=pbb):
                 return weight * (paa * u[0] * v[0] + pab * (u[0] * v[1] + u[1] * v[0]) + pbb * u[1] * v[1])
 
             diag[:-1] += quad(d0, d0)

@@ -94,7 +94,8 @@ def test_material_derivatives_match_finite_differences(ball: TetMesh, element: s
     # The modulus alone, at fixed ν: the energy is linear in E, so dE/dθ = Σ_t E_t-weighted.
     only_e, energy_e = model.material_derivatives(x, sp.csc_matrix(youngs[:, None]))
     assert energy_e[0] == pytest.approx(model.energy(x), rel=1e-10)
-    np.testing.assert_allclose(only_e.toarray().ravel(), model.gradient(x), atol=1e-10 * np.abs(model.gradient(x)).max())
+    gradient = model.gradient(x)
+    np.testing.assert_allclose(only_e.toarray().ravel(), gradient, atol=1e-10 * np.abs(gradient).max())
 
 
 def test_with_youngs_modulus_shares_the_pattern(ball: TetMesh) -> None:

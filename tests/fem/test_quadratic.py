@@ -78,7 +78,8 @@ def test_curved_chamber_volume_derivatives_and_affine_covariance(hollow_ball: tu
     faces = model.mesh.lift_faces(chamber)
     assert faces.shape == (len(chamber), 6)
     # At rest the 6-node surface is the flat triangulation.
-    assert chamber_volume(model.mesh.vertices, faces) == pytest.approx(chamber_volume(mesh.vertices, chamber), rel=1e-13)
+    flat_volume = chamber_volume(mesh.vertices, chamber)
+    assert chamber_volume(model.mesh.vertices, faces) == pytest.approx(flat_volume, rel=1e-13)
     x = _curved(model, 0.05, seed=3)
     rng = np.random.default_rng(4)
     direction = rng.normal(size=x.size) * 1e-3

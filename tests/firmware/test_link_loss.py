@@ -57,7 +57,8 @@ def test_link_loss_opens_every_exhaust_within_300_ms(firmware_built, source):
         in_force = info.limits
         client.wait_vented(timeout_s=20.0, poll_s=0.02)  # inflates wait for the boot vent
         last = in_force.heartbeat_ms - 1
-        client.command([PulseCommand(0, "inflate", in_force.max_pulse_ms), PulseCommand(1, "inflate", in_force.max_pulse_ms),
+        client.command([PulseCommand(0, "inflate", in_force.max_pulse_ms),
+                        PulseCommand(1, "inflate", in_force.max_pulse_ms),
                         PulseCommand(2, "exhaust", last), PulseCommand(3, "hold")])
         # The host goes silent: wait on the simulated clock, sending nothing.
         sim.wait_sim_time(sim.sim_time_ms() + in_force.heartbeat_ms + in_force.min_off_ms + 100)
@@ -85,7 +86,8 @@ def test_link_loss_opens_every_exhaust_within_300_ms(firmware_built, source):
     for c in (0, 1):
         [*_, (_, inflate_closed)] = open_intervals(events, f"c{c}_inflate")
         assert trip <= inflate_closed <= trip + TOLERANCE_MS
-        assert inflate_closed + in_force.switch_gap_ms <= opened[c] <= inflate_closed + in_force.switch_gap_ms + TOLERANCE_MS
+        earliest_exhaust = inflate_closed + in_force.switch_gap_ms
+        assert earliest_exhaust <= opened[c] <= earliest_exhaust + TOLERANCE_MS
     print(f"{source}: last host frame -> all {N_CHAMBERS} exhausts open in {latency:.1f} ms")
 
     # The Python emulator, fed the same frames at the same simulated times, vents the same.

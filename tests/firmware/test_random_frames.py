@@ -54,7 +54,8 @@ def random_chunks(rng: np.random.Generator, n: int) -> tuple[list[bytes], int]:
             values = list(LIMITS.values())
             field = int(rng.integers(0, len(LIMIT_FIELDS)))
             values[field] = LIMIT_BOUNDS[LIMIT_FIELDS[field]]["ceiling"] + 1
-            chunk, ok = encode_frame(seq, MessageType.SET_LIMITS, b"".join(v.to_bytes(2, "little") for v in values)), True
+            limits_body = b"".join(v.to_bytes(2, "little") for v in values)
+            chunk, ok = encode_frame(seq, MessageType.SET_LIMITS, limits_body), True
         elif r < 0.88:
             chunk, ok = encode_frame(seq, int(rng.integers(7, 128))), True  # unknown type
         elif r < 0.92:

@@ -74,7 +74,7 @@ def test_pulses_end_on_time_while_status_is_polled(device):
     for c in range(8):
         intervals = open_intervals(ev, f"c{c}_inflate")
         assert len(intervals) == 3, (c, intervals)
-        for (a, b), durations in zip(intervals, commanded):
+        for (a, b), durations in zip(intervals, commanded, strict=True):
             assert abs((b - a) - durations[c]) <= TOLERANCE_MS, (c, durations[c], b - a)
 
 

@@ -84,7 +84,8 @@ def test_quads_are_triangulated_on_read(tmp_path) -> None:
 def test_sizes_that_say_the_units_are_wrong_are_refused() -> None:
     vertices, _ = sphere_surface(0.04, 1)
     check_design_scale(vertices, [vertices * 1.2], "rest.obj", ["bulge.obj"])
-    with pytest.raises(InputError, match=r"bulge.obj: the target is 1e\+03x the size of rest.obj; is it in other units"):
+    with pytest.raises(InputError,
+                       match=r"bulge.obj: the target is 1e\+03x the size of rest.obj; is it in other units"):
         check_design_scale(vertices, [vertices * 1000.0], "rest.obj", ["bulge.obj"])
     with pytest.raises(InputError, match=r"rest.obj: the surface is only 0.139 mm across \(is the file in metres\? "
                                          r"pass --units m\)"):

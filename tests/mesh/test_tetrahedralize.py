@@ -25,7 +25,8 @@ def test_outer_vertices_come_first_in_input_order_and_surface_is_kept() -> None:
     # TetGen honours the bound.
     interior = ~np.any(mesh.tets < len(outer_v), axis=1)
     assert np.mean(mesh.volumes[interior] <= 2e-9) > 0.99
-    outer_volume = np.einsum("fi,fi->", outer_v[outer_f[:, 0]], np.cross(outer_v[outer_f[:, 1]], outer_v[outer_f[:, 2]])) / 6
+    outer_volume = np.einsum("fi,fi->", outer_v[outer_f[:, 0]],
+                             np.cross(outer_v[outer_f[:, 1]], outer_v[outer_f[:, 2]])) / 6
     assert mesh.volumes.sum() == pytest.approx(outer_volume, rel=1e-12)
 
 
@@ -67,7 +68,8 @@ def test_regions_get_their_attribute_and_exact_volume() -> None:
     inner_v, inner_f = sphere_surface(0.005, 1)
     mesh = tetrahedralize(outer_v, outer_f, regions=[(inner_v, inner_f, 7)])
     assert set(np.unique(mesh.region)) == {0, 7}
-    inner_volume = np.einsum("fi,fi->", inner_v[inner_f[:, 0]], np.cross(inner_v[inner_f[:, 1]], inner_v[inner_f[:, 2]])) / 6
+    inner_volume = np.einsum("fi,fi->", inner_v[inner_f[:, 0]],
+                             np.cross(inner_v[inner_f[:, 1]], inner_v[inner_f[:, 2]])) / 6
     assert mesh.volumes[mesh.region == 7].sum() == pytest.approx(inner_volume, rel=1e-12)
     centroids = mesh.vertices[mesh.tets].mean(axis=1)
     assert np.all(np.linalg.norm(centroids[mesh.region == 7], axis=1) < 0.005)

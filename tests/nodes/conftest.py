@@ -48,7 +48,8 @@ class RosHarness:
         self.nodes.append(node)
         return node
 
-    def start(self, executable: str, *arguments: str, parameters: dict[str, Any] | None = None) -> subprocess.Popen[bytes]:
+    def start(self, executable: str, *arguments: str,
+              parameters: dict[str, Any] | None = None) -> subprocess.Popen[bytes]:
         """Start a console script as a process with ``arguments``, and ``-p name:=value`` parameters."""
         args = [str(VENV_BIN / executable), *arguments]
         if parameters:
@@ -130,7 +131,8 @@ def ros(tmp_path: Path) -> Iterator[RosHarness]:
 # coarse frame and one optimizer iteration (the nodes' plumbing is tested, not the optimum).
 @pytest.fixture(scope="session")
 def scene_files(tmp_path_factory):
-    rest, (target,) = write_scene_surfaces(make_scene("cylinder-stretch", coarse=True), tmp_path_factory.mktemp("scene"))
+    scene = make_scene("cylinder-stretch", coarse=True)
+    rest, (target,) = write_scene_surfaces(scene, tmp_path_factory.mktemp("scene"))
     return rest, target
 
 

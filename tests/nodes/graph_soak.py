@@ -115,7 +115,8 @@ class SoakReport:
         return self.steps / self.wall_s if self.wall_s > 0 else 0.0
 
 
-def soak_sequence(target: str, n_steps: int, hold_s: float, full_vent_ms: int, block: int = BLOCK_STEPS) -> dict[str, Any]:
+def soak_sequence(target: str, n_steps: int, hold_s: float, full_vent_ms: int,
+                  block: int = BLOCK_STEPS) -> dict[str, Any]:
     """``n_steps`` steps alternating ``target`` and rest, each held ``hold_s`` s, but every
     ``block``-th step (a rest) held past the full vent (see the module docstring)."""
     if block % 2:
@@ -245,14 +246,15 @@ def analyse(n_steps: int, targets: Sequence[Target], commands: Sequence[Command]
                for k, e in enumerate(mine)]
 
         def fits(i: int, j: int) -> bool:
-            (target, command), edge = wanted[i], mine[j]
+            (target, command), edge = wanted[i], mine[j]  # noqa: B023  (used within this iteration only)
             kind = command.actions[chamber]  # noqa: B023  (used within this iteration only)
             if edge.kind != kind or edge.open_ms < target.stamp_ms:
                 return False
             if kind != INFLATE:
                 return True
             open_ms, duration_ms = edge.close_ms - edge.open_ms, command.durations_ms[chamber]  # noqa: B023
-            return open_ms <= duration_ms + PULSE_TOLERANCE_MS and (cut[j] or open_ms >= duration_ms - PULSE_TOLERANCE_MS)
+            return (open_ms <= duration_ms + PULSE_TOLERANCE_MS
+                    and (cut[j] or open_ms >= duration_ms - PULSE_TOLERANCE_MS))  # noqa: B023
 
         matched_edges = align(len(wanted), len(mine), fits)
         for (t, _), position in zip(wanted, matched_edges, strict=True):
@@ -261,7 +263,7 @@ def analyse(n_steps: int, targets: Sequence[Target], commands: Sequence[Command]
                 opened[t.step].add(chamber)
                 report.max_latency_ms = max(report.max_latency_ms, mine[position].open_ms - t.stamp_ms)
         report.stray_edges += len(mine) - sum(p is not None for p in matched_edges)
-    for k, t in enumerate(ordered):
+    for t in ordered:
         if t.step not in command_of:
             continue  # counted as not commanded
         if opened[t.step] >= expected_chambers[t.step]:
@@ -332,8 +334,8 @@ def run_soak(bundle: Path, out: Path, n_steps: int, hold_s: float, domain: int, 
     received: list[Target] = []
 
     def on_target(msg: Any) -> None:
-        received.append(Target(int(msg.step), int(msg.index), msg.header.stamp.sec * 1e3 + msg.header.stamp.nanosec * 1e-6,
-                               time.time()))
+        stamp_ms = msg.header.stamp.sec * 1e3 + msg.header.stamp.nanosec * 1e-6
+        received.append(Target(int(msg.step), int(msg.index), stamp_ms, time.time()))
 
     report = SoakReport(steps=n_steps)
     with FirmwareSimulator(pin_log=out / "valve_pins.csv") as simulator:
@@ -400,7 +402,8 @@ def run_soak(bundle: Path, out: Path, n_steps: int, hold_s: float, domain: int, 
 def table(report: SoakReport) -> str:
     """The soak's figures as a markdown table."""
     header = ["steps", "published", "commanded", "pulses seen", "lost", "duplicates", "reordered",
-              "stray openings", "max latency (ms, sim)", "wall time (s)", "steps/s", "load average (1 min, before/after)"]
+              "stray openings", "max latency (ms, sim)", "wall time (s)", "steps/s",
+              "load average (1 min, before/after)"]
     row = [report.steps, report.published, report.commanded, report.pulses_seen, len(report.lost), report.duplicates,
            report.reordered, report.stray_edges, f"{report.max_latency_ms:.1f}", f"{report.wall_s:.1f}",
            f"{report.steps_per_s:.2f}", f"{report.load_before[0]:.2f} / {report.load_after[0]:.2f}"]

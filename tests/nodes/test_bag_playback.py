@@ -35,8 +35,9 @@ def test_sequence_bag_reproduces_the_golden_valve_commands(ros, tmp_path):
     assert recorder.wait(60) == 0, ros.log_of(recorder)
     recorded = commands_of(recorded_bag)
     assert len(recorded) == len(golden), ros.log_of(driver)
-    for got, want in zip(recorded, golden):
+    for got, want in zip(recorded, golden, strict=True):
         assert got.target_index == want.target_index
         assert got.chambers.tolist() == want.chambers.tolist()
         assert got.actions.tolist() == want.actions.tolist()
-        assert got.durations.tolist() == pytest.approx(want.durations.tolist(), abs=1e-3 + 1e-9)  # within 1 ms, inclusive
+        # Within 1 ms, inclusive.
+        assert got.durations.tolist() == pytest.approx(want.durations.tolist(), abs=1e-3 + 1e-9)

@@ -2,7 +2,8 @@
 (issue 19.8; the 50-cycle stress under CPU load is benchmarks/bench_bag_record_stop.py).
 
 The start-up moments are hit exactly: the recorder runs under a prelude that makes it signal
-itself right after ``rclpy.init()`` or while its node is being constructed. Before the fix, a
+itself while `pneu` parses its arguments (signals are held back then: cli/main.py), right after
+``rclpy.init()`` or while its node is being constructed. Before the fix, a
 SIGINT there raised KeyboardInterrupt in the middle of start-up (exit 130, a node never
 destroyed, a spin thread left running).
 """
@@ -30,20 +31,29 @@ PROMPT_S = 10.0
 # Runs `pneu` (its arguments after -c's code) with the recorder made to signal itself at MOMENT.
 PRELUDE = """
 import os, signal, sys
-import rclpy
 from pneu_ros.cli.main import main
-from pneu_ros.nodes import bag_nodes
+# rclpy is imported only where a moment needs it: importing it starts threads, which would take a
+# signal that the main thread holds back.
 
 def signal_self():
     os.kill(os.getpid(), signal.SIGNAL_NAME)
 
-if "MOMENT" == "init":
+if "MOMENT" == "parsing":
+    import pneu_ros.cli.main as cli_main
+    real_build_parser = cli_main.build_parser
+    def build_parser():  # while `pneu` imports its subcommands, before any command runs
+        signal_self()
+        return real_build_parser()
+    cli_main.build_parser = build_parser
+elif "MOMENT" == "init":
+    import rclpy
     real_init = rclpy.init
     def init(*args, **kwargs):
         real_init(*args, **kwargs)
         signal_self()
     rclpy.init = init
 elif "MOMENT" == "construction":
+    from pneu_ros.nodes import bag_nodes
     real_discover = bag_nodes.BagRecorder._discover
     def discover(self):  # first called from BagRecorder.__init__
         bag_nodes.BagRecorder._discover = real_discover
@@ -83,7 +93,7 @@ def _stop(proc: subprocess.Popen[bytes], number: int) -> float:
     return time.monotonic() - start
 
 
-@pytest.mark.parametrize("moment", ["init", "construction"])
+@pytest.mark.parametrize("moment", ["parsing", "init", "construction"])
 def test_a_sigint_during_start_up_stops_the_recorder_with_a_complete_bag(ros, tmp_path, moment):
     bag = tmp_path / "bag"
     code = PRELUDE.replace("MOMENT", moment).replace("SIGNAL_NAME", "SIGINT")

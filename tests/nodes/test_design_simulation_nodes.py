@@ -112,7 +112,7 @@ def test_simulation_node_serves_shapes_curves_and_predictions(ros, bundle_dir):
     assert answer.success, answer.message
     assert len(answer.mesh.vertices) == bundle.n_outer and len(answer.mesh.triangles) == len(bundle.outer_faces)
     rest_volumes = [chamber_volume(bundle.mesh.vertices, faces) for faces in bundle.chamber_faces]
-    assert all(v > v0 for v, v0 in zip(answer.chamber_volumes, rest_volumes))
+    assert all(v > v0 for v, v0 in zip(answer.chamber_volumes, rest_volumes, strict=True))
     assert answer.nearest_target == 0
     # The same design simulated by the node and by the pipeline: the same Hausdorff, up to sampling.
     assert answer.mismatch == pytest.approx(design["table1"]["hausdorff"][0], rel=0.25, abs=2e-3)

@@ -93,11 +93,12 @@ def test_valve_pins_follow_the_sequence_pressures(ros, simulator, firmware_clock
         exhaust = open_intervals(events, f"c{chamber}_exhaust")
         # The boot vent opens every exhaust valve first; only pulses after it belong to the sequence.
         boot_end = exhaust[0][1] if exhaust and exhaust[0][0] < 1.0 else 0.0
-        pulses = sorted([(a, b, "inflate") for a, b in inflate] + [(a, b, "exhaust") for a, b in exhaust if a >= boot_end])
+        pulses = sorted([(a, b, "inflate") for a, b in inflate]
+                        + [(a, b, "exhaust") for a, b in exhaust if a >= boot_end])
         commanded = [c for c in commands[:n] if c.actions[chamber] != ValveCommand.HOLD]
         assert len(pulses) == len(commanded), (chamber, pulses, commanded)
         pressure = 0.0
-        for command, (start, end, kind) in zip(commanded, pulses):
+        for command, (start, end, kind) in zip(commanded, pulses, strict=True):
             action, duration = command.actions[chamber], command.durations[chamber]
             assert kind == ("inflate" if action == ValveCommand.INFLATE else "exhaust")
             if command.target_index < 0:
@@ -144,7 +145,8 @@ def test_driver_restart_mid_sequence_vents_then_resumes(ros, simulator, firmware
         if event.t_ms <= vented_by:
             state[event.pin] = event.value
     for chamber in range(8):
-        assert state.get(f"c{chamber}_exhaust") == 1, f"chamber {chamber} not venting {heartbeat_ms} ms after the link went quiet"
+        assert state.get(f"c{chamber}_exhaust") == 1, (
+            f"chamber {chamber} not venting {heartbeat_ms} ms after the link went quiet")
         assert state.get(f"c{chamber}_inflate", 0) == 0, f"chamber {chamber} still inflating"
     # Paused while the new driver connects: a target that arrives during its connect is applied
     # once it is connected, and the next step would cut that pulse short.

@@ -76,7 +76,7 @@ def test_pose_targets_become_valve_commands(ros, tmp_path):
     for step, index in enumerate([0, 1, -1]):
         # Each pose is held past its pulses: a new target cuts a running pulse short.
         pose_pub.publish(PoseTarget(index=index, step=step))
-        assert ros.spin_until(lambda: len(commands) > step), ros.log_of(proc)
+        assert ros.spin_until(lambda step=step: len(commands) > step), ros.log_of(proc)
         ros.spin_until(lambda: False, timeout=0.3)
     assert ros.spin_until(lambda: len(commands) >= 3 and len(pressures) >= 3), ros.log_of(proc)
     first, second, rest = commands[:3]

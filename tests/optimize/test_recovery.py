@@ -36,7 +36,8 @@ def test_known_design_is_recovered_to_hausdorff_1e_3(small_design) -> None:
     assert result.iterations < params.max_iterations
     # The log is monotone: only steps that lower the objective are accepted.
     objectives = [entry["objective"] for entry in result.log]
-    assert all(b < a for a, b in zip(objectives, objectives[1:]))
+    # Consecutive pairs: the shifted list is one shorter by design.
+    assert all(b < a for a, b in zip(objectives, objectives[1:], strict=False))
     assert result.pressures[0, 0] > 0
     assert np.all((result.beta > 0) & (result.beta < 1))
     # The known design is (nearly) optimal, so the search ends near its pressure and β: the

@@ -82,5 +82,7 @@ def test_the_bulk_figures_leave_out_a_local_peak(stretched) -> None:
     volumes[17] = 2 * BULK_SHARE * 5000  # the same tet now holds 0.2 % of the volume: not a peak
     assert _bulk(values, volumes) == 9.0
     model, x, sigma_11 = stretched
-    entry = assess_strength(model, [x], ["pulled"], np.zeros(model.mesh.n_tets, dtype=int), load_palette()).entries[0]
-    assert entry.bulk_stretch == pytest.approx(STRETCH, rel=1e-9) and entry.bulk_stress == pytest.approx(sigma_11, rel=1e-9)
+    tet_material = np.zeros(model.mesh.n_tets, dtype=int)  # every tet the palette's first material
+    entry = assess_strength(model, [x], ["pulled"], tet_material, load_palette()).entries[0]
+    assert entry.bulk_stretch == pytest.approx(STRETCH, rel=1e-9)
+    assert entry.bulk_stress == pytest.approx(sigma_11, rel=1e-9)
