@@ -19,7 +19,6 @@ import re
 import struct
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 from ..config import shipped_dir
 from ..errors import InputError
@@ -51,17 +50,84 @@ def _read_codes(path: Path) -> dict[str, dict[str, tuple[int, str]]]:
 _CODES = _read_codes(CODES_CSV)
 
 
-def _enum(kind: str, base: enum.EnumMeta = enum.IntEnum) -> Any:
-    # Any: the members are the rows of the CSV, read at import, so no static checker can know them.
-    return base(kind.title().replace("_", ""), {name: v for name, (v, _) in _CODES[kind].items()})
+class MessageType(enum.IntEnum):
+    """Frame types (byte 1 of every frame)."""
+
+    HELLO = 1
+    STATUS = 2
+    PULSE = 3
+    VENT = 4
+    HEARTBEAT = 5
+    SET_LIMITS = 6
+    ACK = 128
+    NACK = 129
 
 
-PROTOCOL_VERSION: int = _CODES["version"]["PROTOCOL_VERSION"][0]
-MessageType = _enum("type")
-Action = _enum("action")
-Reason = _enum("reason")
-FaultFlag = _enum("flag", enum.IntFlag)
-ChamberState = _enum("state")
+class Action(enum.IntEnum):
+    """What a PULSE item does to its chamber."""
+
+    HOLD = 0
+    INFLATE = 1
+    EXHAUST = 2
+
+
+class Reason(enum.IntEnum):
+    """Why the device answered NACK (the first body byte)."""
+
+    BAD_FRAME = 1
+    BAD_CRC = 2
+    BAD_VERSION = 3
+    UNKNOWN_TYPE = 4
+    BAD_LENGTH = 5
+    BAD_CHAMBER = 6
+    BAD_ACTION = 7
+    PULSE_CAP = 8
+    BUDGET = 9
+    BAD_LIMITS = 10
+    BAD_DURATION = 11
+    FRAME_TOO_LONG = 12
+
+
+class FaultFlag(enum.IntFlag):
+    """STATUS ``fault_flags`` bits (cleared by HELLO)."""
+
+    FAULT_HEARTBEAT = 1
+    FAULT_RX_OVERFLOW = 2
+    FAULT_BUDGET = 4
+    FAULT_CAP = 8
+    FAULT_WATCHDOG_RESET = 16
+
+
+class ChamberState(enum.IntEnum):
+    """A chamber's state in STATUS."""
+
+    IDLE = 0
+    INFLATING = 1
+    EXHAUSTING = 2
+    VENTING = 3
+    PENDING_INFLATE = 4
+    PENDING_EXHAUST = 5
+
+
+def _check_codes(codes: dict[str, dict[str, tuple[int, str]]]) -> int:
+    """The protocol version, after checking that the enums above are the firmware's codes.
+
+    protocol_codes.csv is the one table the firmware is built from (its Makefile makes a C header
+    of it); the enums are written out here so that a reader and a type checker can find them, and
+    checked against the table at import so that the two cannot drift apart."""
+    kinds: dict[str, type[enum.IntEnum] | type[enum.IntFlag]] = {
+        "type": MessageType, "action": Action, "reason": Reason, "flag": FaultFlag, "state": ChamberState}
+    for kind, members in kinds.items():
+        ours = {member.name: int(member.value) for member in members}
+        firmware = {name: value for name, (value, _) in codes.get(kind, {}).items()}
+        if ours != firmware:
+            differ = sorted(set(ours.items()) ^ set(firmware.items()))
+            raise InputError(f"{CODES_CSV}: the {kind} codes differ from pneu_ros/actuate/protocol.py's "
+                             f"{members.__name__}: {differ}")
+    return codes["version"]["PROTOCOL_VERSION"][0]
+
+
+PROTOCOL_VERSION: int = _check_codes(_CODES)
 REASON_TEXT: dict[int, str] = {v: d for _, (v, d) in _CODES["reason"].items()}
 
 

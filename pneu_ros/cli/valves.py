@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"firmware {'.'.join(map(str, info.firmware_version))}  protocol {info.protocol_version}  "
                   f"chambers {info.n_chambers}  reset cause {','.join(info.reset_cause_names) or 'none'}")
             print("limits  " + "  ".join(f"{k}={v}" for k, v in info.limits.__dict__.items()))
-            flags = [f.name for f in FaultFlag if st.fault_flags & f]
+            flags = [f.name for f in FaultFlag if st.fault_flags & f and f.name]
             print(f"uptime {st.uptime_ms} ms  faults {','.join(flags) or 'none'}  frames ok {st.frames_ok}  "
                   f"crc errors {st.crc_errors}  frame errors {st.frame_errors}  nacks {st.nacks}  "
                   f"duplicates {st.duplicates}  heartbeat trips {st.heartbeat_trips}")

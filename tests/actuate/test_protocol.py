@@ -136,3 +136,24 @@ def test_protocol_doc_lists_every_code_and_limit():
                 assert f"| `{name}` | {value} |" in doc, (kind, name)
     for field, b in LIMIT_BOUNDS.items():
         assert f"| `{field}` | {b['default']} | {b['floor']} | {b['ceiling']} |" in doc, field
+
+
+def test_the_enums_are_checked_against_the_firmwares_code_table():
+    """protocol.py writes the codes out; the firmware is built from protocol_codes.csv. A code that
+    differs between the two fails the import, naming the kind and the code."""
+    import copy
+
+    from pneu_ros.actuate import protocol
+
+    assert protocol._check_codes(protocol._CODES) == protocol.PROTOCOL_VERSION
+    changed = copy.deepcopy(protocol._CODES)
+    changed["reason"]["BUDGET"] = (99, "moved")
+    with pytest.raises(InputError, match=r"the reason codes differ .*Reason: \[\('BUDGET', 9\), \('BUDGET', 99\)\]"):
+        protocol._check_codes(changed)
+    del changed["reason"]["BUDGET"]
+    changed["state"]["PAUSED"] = (6, "a state the host does not know")
+    with pytest.raises(InputError, match="the reason codes differ"):
+        protocol._check_codes(changed)
+    changed["reason"]["BUDGET"] = (9, "back")
+    with pytest.raises(InputError, match=r"the state codes differ .*PAUSED"):
+        protocol._check_codes(changed)
