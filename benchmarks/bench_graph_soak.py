@@ -6,7 +6,7 @@ Starts design_node (a synthetic one-chamber bundle), pose_sequencer_node (on the
 clock) and valve_driver_node against the firmware in simavr, plays ``--steps`` steps alternating
 the target and rest, and traces every step from the target the sequencer published to the valve
 command the driver sent and the valve that opened in the simulator's pin log. The harness is
-tests/nodes/graph_soak.py, which tests/nodes/test_graph_soak.py runs for 100 steps. Prints one
+tests/nodes/graph_soak.py, which tests/nodes/test_graph_soak.py runs for 50 steps of 0.3 s. Prints one
 markdown table; the raw trace (targets, commands, pin openings, received frames) and the node
 logs are kept in ``--out``.
 """

@@ -1,6 +1,6 @@
 """A soak of the node graph against the firmware in simavr: every sequence step must reach the valves.
 
-Shared by ``tests/nodes/test_graph_soak.py`` (about 100 steps) and
+Shared by ``tests/nodes/test_graph_soak.py`` (50 steps) and
 ``benchmarks/bench_graph_soak.py`` (10,000 steps; issue 21.7).
 
 design_node (a synthetic one-chamber bundle) → pose_sequencer_node (a long sequence, on the
