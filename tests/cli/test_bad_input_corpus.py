@@ -419,6 +419,15 @@ def _snapshot(root: Path) -> dict[str, tuple[int, int]]:
             for p in root.rglob("*") if p.is_file() and "cases" not in p.relative_to(root).parts}
 
 
+def make_case_files(case: Case, case_dir: Path, workspace: Path) -> None:
+    """The bad files and directories of ``case``, in ``case_dir``."""
+    for relative, kind, role in case.files:
+        if role.endswith("-dir"):
+            make_bad_directory(case_dir / relative, kind, role, workspace)
+        else:
+            make_bad_file(case_dir / relative, kind, role)
+
+
 def _entries(directory: Path) -> set[str]:
     return {str(p.relative_to(directory)) for p in directory.rglob("*")}
 
@@ -428,11 +437,7 @@ def test_bad_input_is_refused_in_one_line_before_any_work(case: Case, workspace:
                                                           capsys: pytest.CaptureFixture[str]) -> None:
     case_dir = workspace / "cases" / case.name
     case_dir.mkdir(parents=True)
-    for relative, kind, role in case.files:
-        if role.endswith("-dir"):
-            make_bad_directory(case_dir / relative, kind, role, workspace)
-        else:
-            make_bad_file(case_dir / relative, kind, role)
+    make_case_files(case, case_dir, workspace)
     made = _entries(case_dir)
     before = _snapshot(workspace)
     argv = [a.format(w=workspace, c=case_dir) for a in case.argv]
@@ -480,11 +485,7 @@ def test_the_installed_command_prints_one_line_and_no_warning(name: str, workspa
     case = next(c for c in CASES if c.name == name)
     case_dir = workspace / "subprocess" / case.name
     case_dir.mkdir(parents=True)
-    for relative, kind, role in case.files:
-        if role.endswith("-dir"):
-            make_bad_directory(case_dir / relative, kind, role, workspace)
-        else:
-            make_bad_file(case_dir / relative, kind, role)
+    make_case_files(case, case_dir, workspace)
     made = _entries(case_dir)
     pneu = Path(sys.executable).parent / "pneu"
     env = {**os.environ, "PYTHONWARNINGS": "default"}  # show every warning, once

@@ -65,9 +65,18 @@ def test_two_rigs_run_side_by_side_in_namespaces_with_the_graph_parameter_file(r
         assert ros.stop(proc) == 0, ros.log_of(proc)
 
 
+def set_parameter(ros, setter, name: str, value: object):
+    """Set one parameter through a node's ``set_parameters`` service; its SetParametersResult.
+    rclpy's Parameter picks the message's type from ``value``."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+    (result,) = ros.call(setter, request).results
+    return result
+
+
 def test_parameters_read_at_start_are_read_only_and_the_others_are_checked(ros):
-    from rcl_interfaces.msg import Parameter as ParameterMessage
-    from rcl_interfaces.msg import ParameterType, ParameterValue
     from rcl_interfaces.srv import GetParameters, SetParameters
 
     proc = ros.start("design_node")
@@ -75,17 +84,11 @@ def test_parameters_read_at_start_are_read_only_and_the_others_are_checked(ros):
     setter = probe.create_client(SetParameters, "/design_node/set_parameters")
     getter = probe.create_client(GetParameters, "/design_node/get_parameters")
 
-    def set_string(name: str, value: str):
-        message = ParameterMessage(name=name, value=ParameterValue(type=ParameterType.PARAMETER_STRING,
-                                                                    string_value=value))
-        (result,) = ros.call(setter, SetParameters.Request(parameters=[message])).results
-        return result
-
-    refused = set_string("bundle_path", "/elsewhere")
+    refused = set_parameter(ros, setter, "bundle_path", "/elsewhere")
     assert not refused.successful and "read-only" in refused.reason.replace(" ", "-").lower(), refused.reason
-    empty = set_string("frame_id", "")
+    empty = set_parameter(ros, setter, "frame_id", "")
     assert not empty.successful and "frame_id: must not be empty" in empty.reason
-    assert set_string("frame_id", "rig_a_object").successful
+    assert set_parameter(ros, setter, "frame_id", "rig_a_object").successful
     values = ros.call(getter, GetParameters.Request(names=["bundle_path", "frame_id"])).values
     assert [v.string_value for v in values] == ["", "rig_a_object"]
     assert ros.stop(proc) == 0, ros.log_of(proc)
@@ -96,8 +99,6 @@ def test_valve_driver_refuses_link_parameters_while_configured(ros):
     # with the reason while the link is in use; read-only ones are refused in every state.
     from lifecycle_msgs.msg import Transition
     from lifecycle_msgs.srv import ChangeState
-    from rcl_interfaces.msg import Parameter as ParameterMessage
-    from rcl_interfaces.msg import ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
 
     proc = ros.start("valve_driver_node", parameters={"port": "emulator://"})
@@ -105,28 +106,16 @@ def test_valve_driver_refuses_link_parameters_while_configured(ros):
     setter = probe.create_client(SetParameters, "/valve_driver_node/set_parameters")
     change = probe.create_client(ChangeState, "/valve_driver_node/change_state")
 
-    def set_integer(name: str, value: int):
-        message = ParameterMessage(name=name, value=ParameterValue(type=ParameterType.PARAMETER_INTEGER,
-                                                                    integer_value=value))
-        (result,) = ros.call(setter, SetParameters.Request(parameters=[message])).results
-        return result
-
-    def set_bool(name: str, value: bool):
-        message = ParameterMessage(name=name, value=ParameterValue(type=ParameterType.PARAMETER_BOOL,
-                                                                    bool_value=value))
-        (result,) = ros.call(setter, SetParameters.Request(parameters=[message])).results
-        return result
-
-    assert set_integer("retries", 4).successful  # unconfigured: takes effect at configure
+    assert set_parameter(ros, setter, "retries", 4).successful  # unconfigured: takes effect at configure
     configure = ChangeState.Request()
     configure.transition.id = Transition.TRANSITION_CONFIGURE
     assert ros.call(change, configure, timeout=60.0).success, ros.log_of(proc)
-    refused = set_integer("retries", 2)
+    refused = set_parameter(ros, setter, "retries", 2)
     assert not refused.successful and refused.reason.startswith("retries: read at configure"), refused.reason
-    autostart = set_bool("autostart", True)
+    autostart = set_parameter(ros, setter, "autostart", True)
     assert not autostart.successful and "read-only" in autostart.reason.replace(" ", "-").lower()
     cleanup = ChangeState.Request()
     cleanup.transition.id = Transition.TRANSITION_CLEANUP
     assert ros.call(change, cleanup, timeout=60.0).success, ros.log_of(proc)
-    assert set_integer("retries", 2).successful
+    assert set_parameter(ros, setter, "retries", 2).successful
     assert ros.stop(proc) == 0, ros.log_of(proc)
