@@ -16,6 +16,7 @@ fem:
   max_newton_iterations: 50
   # Positive-definite fix: "identity" adds tau*I (paper, Nocedal & Wright 3.3); "project" clamps per-tet eigenvalues first.
   pd_strategy: identity
+  # The shift tau of that fix: its first value, its growth per attempt, and the attempts.
   shift_initial: 1.0e-3
   shift_growth: 4.0
   max_shift_attempts: 40
@@ -26,6 +27,7 @@ fem:
   # Not in the paper: a step is also shortened while it shrinks some tet's det F below this
   # fraction of its value (0 = off); keeps Newton from crushing tets far from the solution.
   max_det_shrink: 0.25
+  # Load steps of a forward solve from rest, and rounds of untangling a first guess that inverts tets.
   load_steps: 1
   untangle_rounds: 6
 
@@ -45,6 +47,7 @@ surface:
   max_deviation: 1.0e-4
   refine_factor: 0.75
   max_refinements: 4
+  # Iterations of the isotropic remeshing.
   iterations: 6
 
 chambers:
@@ -86,6 +89,8 @@ chambers:
   smoothing_sigma: 0.001
   thickness_margin: 0.0006
   target_edge_length: 0.0015
+  # Largest share of the chamber surface's triangles that decimation removes, and the smoothing
+  # rounds after it (relaxation, then Taubin).
   max_decimation: 0.6
   relaxation_iterations: 3
   taubin_iterations: 10
@@ -152,10 +157,11 @@ optimize:
   max_iterations: 100
   relative_decrease_tolerance: 1.0e-3
   gradient_tolerance: 1.0e-12
+  max_rejections: 12
+  # Levenberg-Marquardt damping lambda of the first step.
   initial_damping: 1.0e-3
   # Floor of the Marquardt scaling diag(J^T J), relative to its largest entry.
   damping_floor: 1.0e-4
-  max_rejections: 12
   # Largest change of a logit t = log(beta / (1 - beta)) per step (beyond it the sigmoid saturates).
   max_logit_step: 4.0
   # Largest change of a scaled pressure p / E_soft per step (0.2: 202 kPa at E_soft 1.01 MPa).
@@ -180,6 +186,7 @@ optimize:
   trial_newton_tolerance: 1.0e-5
   # Full-space baseline of Sec. 8: k-means clusters of all non-rigid tets (paper: 1862).
   full_space_groups: 1862
+  # Random seed of that clustering and of the Hausdorff samples.
   seed: 0
   # Random surface samples per surface (besides its vertices) for the Hausdorff distance.
   hausdorff_samples: 20000
@@ -216,6 +223,7 @@ fabricate:
   channel_frame_cost: 40.0
   # A given port point: outer triangles within this distance are the channel's exits.
   port_radius: 3.0e-3
+  # Smoothing rounds of the channel's centre line.
   channel_smoothing_iterations: 10
   # Edges around each polyhedral sphere of the exact channel solid (inscribed: the bore is
   # at least cos(pi / 24) = 99.1% of channel_radius between the polyhedron's vertices).
@@ -225,6 +233,7 @@ fabricate:
   split_vertex_separation: 2.0e-6
   # At most this many cut planes in the split plan; 0: one per chamber at most.
   max_cut_planes: 0
+  # Random surface samples per surface (besides its vertices) for the Hausdorff distance, and their seed.
   hausdorff_samples: 20000
   seed: 0
   # Simulate the continuous and the quantized (printed) design and compare their Hausdorff.
@@ -233,4 +242,5 @@ fabricate:
   # what quantizing the frame alone does); this also simulates the printed design, every tet
   # at its palette modulus (differs when optimize's E_soft/E_stiff are not the palette bases').
   simulate_printed: true
+  # Resolution of the pictures (dots per inch).
   picture_dpi: 110

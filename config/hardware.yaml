@@ -5,9 +5,9 @@ serial:
   baudrate: 115200         # must equal the firmware build (firmware/Makefile BAUD)
   timeout_s: 0.25          # one attempt's wait for its ACK/NACK
   retries: 3               # retransmissions, same seq (the device never executes a duplicate)
-  reconnect_attempts: 5
+  reconnect_attempts: 5    # reopens of the port after a lost link before giving up
   backoff_s: 0.1           # first reopen delay, doubled up to backoff_max_s
-  backoff_max_s: 2.0
+  backoff_max_s: 2.0       # longest delay between two reopens
   open_settle_s: 2.0       # a real Uno resets when the port opens; its bootloader runs ~1.6 s
   heartbeat_interval_s: 0.08 # <= heartbeat_ms / 3: three beats per watchdog timeout, so one beat
                              # 170 ms late (a loaded scheduler) still does not vent
@@ -46,19 +46,20 @@ pins:
 
 # Analog pressure sensors (chambers 0 and 1, on A4 and A5): p = (counts - offset) * pa_per_count.
 sensor:
-  offset_counts: 102.4
-  pa_per_count: 122.0703125
+  offset_counts: 102.4     # ADC counts at 0 Pa gauge (0.5 V of a 0.5-4.5 V sensor)
+  pa_per_count: 122.0703125 # 100 kPa over 819.2 counts
 
+# Closed-loop inflation on a sensed chamber (pneu_ros.actuate.closed_loop).
 closed_loop:
-  hysteresis_pa: 500.0
-  step_ms: 15
-  timeout_s: 10.0
+  hysteresis_pa: 500.0     # band around the target: no pulse while the pressure is within it
+  step_ms: 15              # longest pulse of one control step
+  timeout_s: 10.0          # give up when the target is not reached within this
 
 # Stand-in chamber V(p) (V0 + (V1 - V0) p / (p + p_half)) until the FEM design gives its own.
 chamber:
-  rest_volume: 2.0e-05
-  inflated_volume: 4.5e-05
-  half_pressure: 25000.0
-  max_pressure: 150000.0
+  rest_volume: 2.0e-05     # V0, m^3
+  inflated_volume: 4.5e-05 # V1, m^3: the volume approached at high pressure
+  half_pressure: 25000.0   # p_half: halfway from V0 to V1 at this gauge pressure
+  max_pressure: 150000.0   # top of the stand-in curve (Pa gauge)
 
 calibration_file: calibration.yaml

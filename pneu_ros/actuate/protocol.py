@@ -208,7 +208,11 @@ def read_pin_map(path: Path = PINMAP_H) -> dict[str, int]:
 # ---------------------------------------------------------------- CRC and COBS
 
 def crc16_ccitt(data: bytes) -> int:
-    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection); check("123456789") = 0x29B1."""
+    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection).
+
+    >>> hex(crc16_ccitt(b"123456789"))  # the algorithm's published check value
+    '0x29b1'
+    """
     crc = 0xFFFF
     for byte in data:
         crc ^= byte << 8
@@ -218,7 +222,13 @@ def crc16_ccitt(data: bytes) -> int:
 
 
 def cobs_encode(data: bytes) -> bytes:
-    """Consistent Overhead Byte Stuffing: the result has no 0x00 and is at most len/254 + 1 longer."""
+    r"""Consistent Overhead Byte Stuffing: the result has no 0x00 and is at most len/254 + 1 longer.
+
+    >>> cobs_encode(b"\x11\x00\x22")
+    b'\x02\x11\x02"'
+    >>> cobs_decode(cobs_encode(b"\x00\x00"))
+    b'\x00\x00'
+    """
     out = bytearray([0])
     code_at, code = 0, 1
     for byte in data:
@@ -266,7 +276,12 @@ class Frame:
 
 
 def encode_frame(seq: int, msg_type: int, body: bytes = b"", version: int = PROTOCOL_VERSION) -> bytes:
-    """The bytes to put on the wire for one frame, delimiter included."""
+    r"""The bytes to put on the wire for one frame, delimiter included.
+
+    >>> wire = encode_frame(7, MessageType.STATUS)
+    >>> wire.endswith(b"\x00"), decode_frame(wire[:-1]).seq
+    (True, 7)
+    """
     payload = bytes([version & 0xFF, seq & 0xFF, msg_type & 0xFF]) + bytes(body)
     return cobs_encode(payload + crc16_ccitt(payload).to_bytes(2, "big")) + b"\x00"
 

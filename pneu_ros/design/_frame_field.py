@@ -24,6 +24,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..errors import InputError
+from ..mesh.surface_strain import face_frames
 
 
 @dataclass(frozen=True)
@@ -45,40 +46,6 @@ class SurfaceField:
     eigenvalues: np.ndarray
     anisotropy: np.ndarray
     face_normals: np.ndarray
-
-
-def face_frames(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Unit normal, tangent basis (b1 along the first edge, b2 = n x b1) and area per face."""
-    p0, p1, p2 = (vertices[faces[:, k]] for k in range(3))
-    cross = np.cross(p1 - p0, p2 - p0)
-    double_area = np.linalg.norm(cross, axis=1)
-    if np.any(double_area <= 0.0):
-        raise InputError("chamber surface: degenerate (zero-area) triangle")
-    normal = cross / double_area[:, None]
-    b1 = p1 - p0
-    b1 /= np.linalg.norm(b1, axis=1)[:, None]
-    b2 = np.cross(normal, b1)
-    return normal, b1, b2, 0.5 * double_area
-
-
-def tangent_green_strain(deformation_gradients: np.ndarray, normals: np.ndarray, b1: np.ndarray,
-                         b2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Eigen-decomposition of the Green strain restricted to each face's plane.
-
-    Args:
-        deformation_gradients: (f, 3, 3) float64, F of the material at each face.
-        normals, b1, b2: (f, 3) float64 face frames.
-
-    Returns:
-        major: (f, 3) unit tangent eigenvector of the largest eigenvalue;
-        eigenvalues: (f, 2) float64 (largest, smallest) of ``E = (F^T F - I) / 2`` in the plane.
-    """
-    green = 0.5 * (np.einsum("fki,fkj->fij", deformation_gradients, deformation_gradients) - np.eye(3))
-    basis = np.stack([b1, b2], axis=2)  # (f, 3, 2)
-    strain_2d = np.einsum("fia,fij,fjb->fab", basis, green, basis)
-    values, vectors = np.linalg.eigh(strain_2d)  # ascending
-    major = np.einsum("fia,fa->fi", basis, vectors[:, :, 1])
-    return major, values[:, ::-1].copy()
 
 
 def _face_adjacency(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 from ..errors import InputError, RefusedError
 from ..mesh.labels import ChamberLabel
 from ..mesh.tetmesh import TET_FACES, TetMesh
+from ._chamber_strain import chamber_strain_field, violated_facets
 
 if TYPE_CHECKING:
     from .surfaces import SurfaceParams
@@ -144,9 +145,10 @@ class ChamberLayout:
         chamber_rest_volumes: per chamber, the rest volume of its tet cluster, m^3.
         chamber_volume_changes: per chamber ``(K,)`` relative volume change of its cluster.
         chamber_strain_directions: per chamber ``(g, 2, 3)`` unit principal Green strain
-            directions (major, minor) per surface triangle, from the target with the largest
-            principal strain there.
+            directions (major, minor) per surface triangle, from the chamber's strain target.
         chamber_strain_eigenvalues: per chamber ``(g, 2)`` principal Green strains (major first).
+        chamber_strain_targets: per chamber, the target those strains are from: the one with
+            the largest area-weighted principal strain (the frame follows it).
         min_wall_thickness: the smallest vertex clearance measured, m.
         violated_share: share of the surface area with violated facets.
         dropped_regions: (rest volume m^3, inflating target) of each inflating region too
@@ -167,6 +169,7 @@ class ChamberLayout:
     chamber_volume_changes: tuple[NDArray[np.float64], ...]
     chamber_strain_directions: tuple[NDArray[np.float64], ...]
     chamber_strain_eigenvalues: tuple[NDArray[np.float64], ...]
+    chamber_strain_targets: tuple[int, ...]
     min_wall_thickness: float
     violated_share: float
     dropped_regions: tuple[tuple[float, int], ...] = ()
@@ -233,6 +236,7 @@ class ChamberLayout:
             "tet_label": self.tet_label,
             "chamber_inflating_target": np.asarray(self.chamber_inflating_target, dtype=np.int64),
             "chamber_rest_volumes": np.asarray(self.chamber_rest_volumes, dtype=np.float64),
+            "chamber_strain_targets": np.asarray(self.chamber_strain_targets, dtype=np.int64),
             "min_wall_thickness": np.asarray(self.min_wall_thickness),
             "violated_share": np.asarray(self.violated_share),
         }
@@ -265,6 +269,9 @@ class ChamberLayout:
         with np.load(path) as data:
             k = len(summary["target_names"])
             n = int(summary["n_chambers"])
+            if "chamber_strain_targets" not in data:
+                raise InputError(f"{path}: written by an older pneu_ros without the chambers' strain targets; "
+                                 "run `pneu chambers` (or `pneu design`) again")
             return cls(
                 rest_vertices=data["rest_vertices"], faces=data["faces"],
                 targets=tuple(data[f"target_{j}"] for j in range(k)),
@@ -277,6 +284,7 @@ class ChamberLayout:
                 chamber_volume_changes=tuple(data[f"chamber_{i}_volume_changes"] for i in range(n)),
                 chamber_strain_directions=tuple(data[f"chamber_{i}_strain_directions"] for i in range(n)),
                 chamber_strain_eigenvalues=tuple(data[f"chamber_{i}_strain_eigenvalues"] for i in range(n)),
+                chamber_strain_targets=tuple(int(t) for t in data["chamber_strain_targets"]),
                 min_wall_thickness=float(data["min_wall_thickness"]),
                 violated_share=float(data["violated_share"]),
                 dropped_regions=tuple((float(d["rest_volume_m3"]), int(d["inflating_target"]))
@@ -405,8 +413,8 @@ def always_rigid_tets(rest: NDArray[np.float64], deformed: tuple[NDArray[np.floa
                       faces: NDArray[np.int64], params: ChamberParams) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
     """Always-rigid tets ``(m,)`` and always-rigid boundary facets ``(f,)`` (paper Sec. 4.2)."""
     from ..mesh.tetmesh import tet_deformation_gradients
-    from .rigid import (adjacency_matrix, greedy_clusters, rigid_cluster_mask, tet_adjacency, triangle_adjacency,
-                        triangle_deformation_gradients)
+    from ..mesh.surface_strain import triangle_deformation_gradients
+    from .rigid import adjacency_matrix, greedy_clusters, rigid_cluster_mask, tet_adjacency, triangle_adjacency
 
     tet_graph = adjacency_matrix(tet_adjacency(tets), len(tets))
     face_graph = adjacency_matrix(triangle_adjacency(faces), len(faces))
@@ -526,7 +534,6 @@ def _merge_touching_chambers(labels: NDArray[np.int64], volume: NDArray[np.float
 def check_strain_directions(rest: NDArray[np.float64], targets: tuple[NDArray[np.float64], ...],
                             faces: NDArray[np.int64], params: ChamberParams) -> float:
     """Share of the surface area with violated facets; refuse above ``max_violated_share``."""
-    from ._chamber_strain import violated_facets
 
     if len(targets) < 2:
         return 0.0
@@ -673,13 +680,10 @@ def build_chamber_layout(rest_vertices: NDArray[np.float64], faces: NDArray[np.i
     Raises:
         InputError: bad inputs. RefusedError: the targets cannot be realized pneumatically.
     """
-    from ..mesh import tetrahedralize
-    from ._chamber_strain import chamber_strain_field, vertex_gradients
-    from ..mesh.tetmesh import tet_deformation_gradients
-    from .rigid import tet_adjacency
-    from scipy.spatial import cKDTree
-
     import time
+
+    from ..mesh import tetrahedralize
+    from .rigid import tet_adjacency
 
     clock = [time.perf_counter()]
 
@@ -719,14 +723,7 @@ def build_chamber_layout(rest_vertices: NDArray[np.float64], faces: NDArray[np.i
     labels = np.where(labels >= 0, remap[np.maximum(labels, 0)], labels)
     chamber_volumes, relative = chamber_volumes[kept], relative[kept]
 
-    per_vertex = [vertex_gradients(tet_deformation_gradients(tet_mesh.vertices, x, tet_mesh.tets), tet_mesh.tets,
-                                   rest_volumes, tet_mesh.n_vertices) for x in deformed]
-    tree = cKDTree(tet_mesh.vertices[tet_mesh.tets].mean(axis=1))
-    directions, eigenvalues = [], []
-    for v, f in surfaces:
-        d, e, _ = chamber_strain_field(v, f, tet_mesh.vertices, tet_mesh.tets, per_vertex, tree)
-        directions.append(d)
-        eigenvalues.append(e)
+    strain_fields = [chamber_strain_field(v, f, tet_mesh.vertices, tet_mesh.tets, deformed) for v, f in surfaces]
     lap("strain_field")
     return ChamberLayout(
         rest_vertices=rest, faces=faces, targets=targets, target_names=names, fixed=anchored, tet_mesh=tet_mesh,
@@ -734,6 +731,8 @@ def build_chamber_layout(rest_vertices: NDArray[np.float64], faces: NDArray[np.i
         chamber_inflating_target=tuple(int(np.argmax(r)) for r in relative),
         chamber_rest_volumes=tuple(float(v) for v in chamber_volumes),
         chamber_volume_changes=tuple(np.asarray(r) for r in relative),
-        chamber_strain_directions=tuple(directions), chamber_strain_eigenvalues=tuple(eigenvalues),
+        chamber_strain_directions=tuple(d for d, _, _ in strain_fields),
+        chamber_strain_eigenvalues=tuple(e for _, e, _ in strain_fields),
+        chamber_strain_targets=tuple(t for _, _, t in strain_fields),
         min_wall_thickness=float(clearance), violated_share=violated_share, dropped_regions=dropped,
     )

@@ -41,8 +41,8 @@ import numpy as np
 from ..config import check_ranges
 from ..errors import InputError
 from ..mesh.labels import ChamberLabel
-from ._frame_field import SurfaceField, face_frames, smooth_principal_field, tangent_green_strain
-from ._frame_geometry import frame_layer, locate_points, smoothed_vertex_normals
+from ._frame_field import SurfaceField, smooth_principal_field
+from ._frame_geometry import frame_layer, smoothed_vertex_normals
 from ._frame_quads import QuadLayout, extract_quad_layout, split_long_edges
 
 
@@ -254,50 +254,6 @@ def chamber_layer(vertices: np.ndarray, faces: np.ndarray, params: FrameParams, 
     raise RefusedError(f"{name}: the frame layer surfaces at {(params.offset - params.thickness / 2) * 1e3:g} "
                        f"and {(params.offset + params.thickness / 2) * 1e3:g} mm intersect the chamber or "
                        f"each other{retried} ({failure})")
-
-
-def chamber_deformation_gradients(tet_vertices: np.ndarray, tets: np.ndarray, deformed: Sequence[np.ndarray],
-                                  points: np.ndarray) -> np.ndarray:
-    """Deformation gradient per target at each point, from the tet containing it.
-
-    Args:
-        tet_vertices: (n, 3) m rest vertices of the first tet mesh. tets: (m, 4).
-        deformed: K arrays (n, 3) m, the deformed tet meshes.
-        points: (p, 3) m, typically chamber triangle centroids.
-
-    Returns:
-        (K, p, 3, 3) float64. Points outside the mesh use the nearest tet centroid's tet.
-    """
-    from scipy.spatial import cKDTree
-
-    located = locate_points(tet_vertices, tets, points)
-    missing = located < 0
-    if np.any(missing):
-        centroid = tet_vertices[tets].mean(axis=1)
-        located[missing] = cKDTree(centroid).query(points[missing])[1]
-    from ..mesh.tetmesh import edge_matrices, tet_deformation_gradients
-
-    chosen = tets[located]
-    rest_inverse = np.linalg.inv(edge_matrices(tet_vertices, chosen))
-    return np.array([tet_deformation_gradients(tet_vertices, np.asarray(x), chosen, rest_inverse) for x in deformed])
-
-
-def principal_directions_for_chamber(vertices: np.ndarray, faces: np.ndarray, gradients: np.ndarray,
-                                     target: int | None = None) -> tuple[np.ndarray, np.ndarray, int]:
-    """Per-face major direction and eigenvalues from the target with the largest eigenvalues.
-
-    Args:
-        gradients: (K, f, 3, 3) deformation gradients at the face centroids.
-        target: force this target; default picks the one whose area-weighted mean largest
-            eigenvalue is largest (paper: "we simply pick the one with the largest eigenvalues").
-    """
-    normal, b1, b2, area = face_frames(vertices, faces)
-    results = [tangent_green_strain(g, normal, b1, b2) for g in gradients]
-    if target is None:
-        score = [float(np.sum(area * ev[:, 0])) for _, ev in results]
-        target = int(np.argmax(score))
-    major, eigenvalues = results[target]
-    return major, eigenvalues, target
 
 
 def build_frame(chamber_surfaces: Sequence[tuple[np.ndarray, np.ndarray]],
@@ -521,25 +477,16 @@ def _remesh_with_data(vertices: np.ndarray, faces: np.ndarray, major: np.ndarray
 def build_frame_from_layout(layout: Any, params: FrameParams = FrameParams()) -> FrameStructure:
     """Build the frame from a :class:`~pneu_ros.design.chambers.ChamberLayout`.
 
-    The strain is evaluated from the layout's first tet mesh and its deformed versions at the
-    chamber triangles' centroids; per chamber the target with the largest eigenvalues is used.
+    Each chamber's frame follows the principal strain directions the chamber stage stored for
+    it (``chamber_strain_directions``, from the target with the largest principal strains).
     """
-    mesh = layout.tet_mesh
     labels = np.asarray(layout.tet_label)
-    directions, eigenvalues, targets = [], [], []
-    for cv, cf in layout.chamber_surfaces:
-        cv = np.asarray(cv, dtype=np.float64)
-        cf = np.asarray(cf, dtype=np.int64)
-        centroid = cv[cf].mean(axis=1)
-        gradients = chamber_deformation_gradients(mesh.vertices, mesh.tets, layout.deformed, centroid)
-        major, ev, target = principal_directions_for_chamber(cv, cf, gradients)
-        directions.append(major)
-        eigenvalues.append(ev)
-        targets.append(target)
+    mesh = layout.tet_mesh
     always_rigid = labels == ChamberLabel.ALWAYS_RIGID
     rigid = mesh.vertices[mesh.tets[always_rigid]].mean(axis=1) if np.any(always_rigid) else None
-    return build_frame(layout.chamber_surfaces, directions, eigenvalues, layout.rest_vertices, layout.faces,
-                       rigid_points=rigid, params=params, chamber_targets=targets)
+    return build_frame(layout.chamber_surfaces, [d[:, 0] for d in layout.chamber_strain_directions],
+                       list(layout.chamber_strain_eigenvalues), layout.rest_vertices, layout.faces,
+                       rigid_points=rigid, params=params, chamber_targets=list(layout.chamber_strain_targets))
 
 
 def _assemble(chambers: list[ChamberField], walls: WallRules, params: FrameParams,

@@ -37,7 +37,7 @@ from ..errors import InputError
 
 PIPELINE_JSON = "pipeline.json"
 STAGES = ("chambers", "frame", "optimize")
-PIPELINE_VERSION = 1
+PIPELINE_VERSION = 2
 
 
 def _hash(*parts: Any) -> str:

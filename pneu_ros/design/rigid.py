@@ -1,10 +1,10 @@
-"""Surface deformation gradients and the rigid-region detection of paper Sec. 4.2 (tet F: pneu_ros.mesh.tetmesh).
+"""The rigid-region detection of paper Sec. 4.2 (tet F: pneu_ros.mesh.tetmesh; surface F: pneu_ros.mesh.surface_strain).
 
 The greedy clustering grows each region from a random (seeded) seed element over element
 adjacency, merging a neighbour ``m`` when ``||F_seed - F_m||_F^2 <= threshold``; a cluster is
 rigid when its mean F is within ``r_thres`` of a rotation in the singular-value sense. The same
 code runs on tets (3D F) and on boundary triangles (3x3 surface F, see
-:func:`triangle_deformation_gradients`).
+:func:`pneu_ros.mesh.surface_strain.triangle_deformation_gradients`).
 
 Vectorization: each region grows breadth-first with whole frontiers at a time, so the Python
 loop runs once per cluster and once per BFS ring, never once per element.
@@ -17,27 +17,6 @@ from numpy.typing import NDArray
 from scipy import sparse
 
 from ..mesh.tetmesh import TET_FACES
-
-
-def triangle_deformation_gradients(rest: NDArray[np.float64], deformed: NDArray[np.float64],
-                                   faces: NDArray[np.int64]) -> NDArray[np.float64]:
-    """Surface deformation gradients ``(f, 3, 3)`` of triangles ``(f, 3)``.
-
-    ``F = D' D^+ + n' n^T``: the tangent part maps rest edge vectors onto deformed ones
-    (``D^+`` is the pseudo-inverse of the rest edge matrix) and the unit normal maps to the
-    deformed unit normal, so a rigidly moved triangle has a rotation as F and its singular
-    values are the in-plane stretches and 1.
-    """
-    rest_edges = np.stack([rest[faces[:, 1]] - rest[faces[:, 0]], rest[faces[:, 2]] - rest[faces[:, 0]]], axis=2)
-    deformed_edges = np.stack([deformed[faces[:, 1]] - deformed[faces[:, 0]],
-                               deformed[faces[:, 2]] - deformed[faces[:, 0]]], axis=2)
-    gram = np.einsum("fki,fkj->fij", rest_edges, rest_edges)
-    pseudo_inverse = np.linalg.solve(gram, rest_edges.transpose(0, 2, 1))
-    n_rest = np.cross(rest_edges[:, :, 0], rest_edges[:, :, 1])
-    n_rest /= np.linalg.norm(n_rest, axis=1, keepdims=True)
-    n_def = np.cross(deformed_edges[:, :, 0], deformed_edges[:, :, 1])
-    n_def /= np.linalg.norm(n_def, axis=1, keepdims=True)
-    return deformed_edges @ pseudo_inverse + np.einsum("fi,fj->fij", n_def, n_rest)
 
 
 def tet_adjacency(tets: NDArray[np.int64]) -> NDArray[np.int64]:

@@ -38,7 +38,16 @@ def tet_deformation_gradients(rest: NDArray[np.float64], deformed: NDArray[np.fl
                               rest_inverse: NDArray[np.floating] | None = None) -> NDArray[np.float64]:
     """Deformation gradients ``F (m, 3, 3)`` of tets ``(m, 4)`` from ``rest`` to ``deformed`` ``(n, 3)``:
     ``F = D_s D_m^{-1}`` with D the edge matrices (:func:`edge_matrices`). The one implementation of
-    F for linear tets; ``rest_inverse`` (``D_m^{-1}``, ``(m, 3, 3)``) may be passed when it is cached."""
+    F for linear tets; ``rest_inverse`` (``D_m^{-1}``, ``(m, 3, 3)``) may be passed when it is cached.
+
+    The unit tet stretched by 2 along x:
+
+    >>> import numpy as np
+    >>> rest = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    >>> tets = np.array([[0, 1, 2, 3]])
+    >>> tet_deformation_gradients(rest, rest * [2.0, 1, 1], tets)[0].diagonal().tolist()
+    [2.0, 1.0, 1.0]
+    """
     inverse = np.linalg.inv(edge_matrices(rest, tets)) if rest_inverse is None else rest_inverse
     return np.matmul(edge_matrices(deformed, tets), inverse)
 

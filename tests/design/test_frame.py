@@ -6,11 +6,13 @@ import numpy as np
 import pytest
 
 from pneu_ros.config import build_params, load_design_config
-from pneu_ros.design._frame_field import face_frames, smooth_principal_field, tangent_green_strain
+from synthetic_layout import capsule_surface, make_synthetic_layout
+
+from pneu_ros.design._frame_field import smooth_principal_field
 from pneu_ros.design._frame_geometry import inside_surface, remesh_uniform, surface_distance
-from pneu_ros.design._frame_synthetic import capsule_surface, make_synthetic_layout
 from pneu_ros.design.frame import FrameParams, build_frame, build_frame_from_layout
 from pneu_ros.errors import InputError
+from pneu_ros.mesh.surface_strain import face_frames, tangent_principal_strain
 
 MM = 1e-3
 
@@ -42,9 +44,9 @@ def test_unknown_config_key_is_refused() -> None:
 
 def _uniform_strain_capsule(stretch: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     v, f = capsule_surface(8.5 * MM, 30 * MM, 1.5 * MM)
-    normal, b1, b2, _ = face_frames(v, f)
+    _, b1, b2, _ = face_frames(v, f)
     gradient = np.tile(np.diag(stretch), (len(f), 1, 1))
-    major, eigenvalues = tangent_green_strain(gradient, normal, b1, b2)
+    major, eigenvalues = tangent_principal_strain(gradient, b1, b2)
     return v, f, major, eigenvalues
 
 

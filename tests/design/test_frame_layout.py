@@ -139,7 +139,7 @@ def test_breathing_frame_edges_meet_the_length_and_angle_targets(breathing_frame
 
 
 def test_search_keeps_the_requested_spacing_when_it_meets_the_targets() -> None:
-    from pneu_ros.design._frame_synthetic import make_synthetic_layout
+    from synthetic_layout import make_synthetic_layout
 
     frame = build_frame_from_layout(make_synthetic_layout("stretch"))
     _check_search_records(frame)

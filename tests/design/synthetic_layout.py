@@ -1,4 +1,4 @@
-"""A synthetic chamber layout for tests and benchmarks of the frame stage.
+"""A synthetic chamber layout for tests of the frame stage.
 
 A cylinder (the paper's cylinder is tens of mm across) with one capsule chamber, always-rigid
 end slabs and an analytic deformation applied to the first tet mesh: a vertical stretch, a
@@ -13,7 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..mesh.labels import ChamberLabel
+from pneu_ros.design.chambers import chamber_strain_field
+from pneu_ros.mesh import cylinder_surface, tetrahedralize
+from pneu_ros.mesh.labels import ChamberLabel
 
 MM = 1e-3
 
@@ -31,6 +33,9 @@ class SyntheticLayout:
     tet_label: np.ndarray
     chamber_surfaces: tuple[tuple[np.ndarray, np.ndarray], ...]
     chamber_names: tuple[str, ...]
+    chamber_strain_directions: tuple[np.ndarray, ...]
+    chamber_strain_eigenvalues: tuple[np.ndarray, ...]
+    chamber_strain_targets: tuple[int, ...]
 
 
 def capsule_surface(radius: float, length: float, edge: float, center: tuple[float, float, float] = (0, 0, 0)
@@ -111,8 +116,6 @@ def _deform(points: np.ndarray, kind: str, height: float, radius: float) -> np.n
 
 def make_synthetic_layout(kind: str = "stretch", coarse: bool = True, two_chambers: bool = False) -> SyntheticLayout:
     """Cylinder of radius 15 mm and height 70 mm with one (or two stacked) capsule chambers."""
-    from ..mesh import cylinder_surface, tetrahedralize
-
     radius, height = 15 * MM, 70 * MM
     edge = 3 * MM if coarse else 2 * MM
     outer_v, outer_f = cylinder_surface(radius, height, edge)
@@ -132,6 +135,10 @@ def make_synthetic_layout(kind: str = "stretch", coarse: bool = True, two_chambe
         label[_inside_capsule(centroid, r, length, center)] = c
     deformed = (_deform(tet.vertices, kind, height, radius),)
     target = deformed[0][: len(outer_v)]
+    fields = [chamber_strain_field(v, f, tet.vertices, tet.tets, deformed) for v, f in chambers]
     return SyntheticLayout(rest_vertices=outer_v, faces=outer_f, targets=(target,), target_names=(kind,),
                            tet_mesh=tet, deformed=deformed, tet_label=label, chamber_surfaces=chambers,
-                           chamber_names=tuple(f"chamber_{c}" for c in range(len(chambers))))
+                           chamber_names=tuple(f"chamber_{c}" for c in range(len(chambers))),
+                           chamber_strain_directions=tuple(d for d, _, _ in fields),
+                           chamber_strain_eigenvalues=tuple(e for _, e, _ in fields),
+                           chamber_strain_targets=tuple(t for _, _, t in fields))
