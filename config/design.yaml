@@ -99,6 +99,11 @@ chambers:
   # Not in the paper: touching chambers that inflate most towards the same target become one
   # (they would share one pressure schedule; separate control is only needed between targets).
   merge_same_target: true
+  # Not in the paper: a connected patch of boundary facets each within rigid_threshold of a
+  # rotation, of at least this area (m^2), is rigid even when the greedy clusters grow across
+  # its border (a bend's flat end joins the strained sides). 1.44e-4 = (2 x wall_thickness)^2;
+  # 0 = the paper's rule only. The bent box of the user corpus: 2.07e-2 -> 9.86e-3.
+  rigid_patch_area: 1.44e-4
   # Random seed of the region growing.
   seed: 0
 

@@ -84,6 +84,9 @@ class ChamberParams:
         max_refinement_iterations: Laplacian thickness refinement rounds.
         merge_same_target: unite touching chambers that inflate most towards the same target
             (not in the paper; see :func:`_merge_touching_chambers`).
+        rigid_patch_area: m²; a connected patch of boundary facets that are each rigid in
+            every target is always-rigid once it is this large (not in the paper; see
+            :func:`pneu_ros.design.rigid.rigid_patches`). 0: the paper's clusters only.
         seed: random seed of the region growing.
     """
 
@@ -111,6 +114,7 @@ class ChamberParams:
     taubin_iterations: int = 10
     max_refinement_iterations: int = 30
     merge_same_target: bool = True
+    rigid_patch_area: float = 1.44e-4
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -122,7 +126,8 @@ class ChamberParams:
                      non_negative=("gradient_threshold", "rigid_threshold", "merge_ratio", "min_volume_gain",
                                    "descriptor_margin", "max_violated_share", "strain_anisotropy_tolerance",
                                    "anchor_tolerance", "max_tet_volume", "thickness_margin", "max_decimation",
-                                   "relaxation_iterations", "taubin_iterations", "max_refinement_iterations"))
+                                   "relaxation_iterations", "taubin_iterations", "max_refinement_iterations",
+                                   "rigid_patch_area"))
         if not -1.0 < self.poisson_ratio < 0.5:
             raise InputError(f"chambers.poisson_ratio: must lie in (-1, 0.5), got {self.poisson_ratio}")
 
@@ -414,7 +419,8 @@ def always_rigid_tets(rest: NDArray[np.float64], deformed: tuple[NDArray[np.floa
     """Always-rigid tets ``(m,)`` and always-rigid boundary facets ``(f,)`` (paper Sec. 4.2)."""
     from ..mesh.tetmesh import tet_deformation_gradients
     from ..mesh.surface_strain import triangle_deformation_gradients
-    from .rigid import adjacency_matrix, greedy_clusters, rigid_cluster_mask, tet_adjacency, triangle_adjacency
+    from .rigid import (adjacency_matrix, greedy_clusters, rigid_cluster_mask, rigid_patches, tet_adjacency,
+                        triangle_adjacency)
 
     tet_graph = adjacency_matrix(tet_adjacency(tets), len(tets))
     face_graph = adjacency_matrix(triangle_adjacency(faces), len(faces))
@@ -426,7 +432,11 @@ def always_rigid_tets(rest: NDArray[np.float64], deformed: tuple[NDArray[np.floa
         tet_rigid &= rigid_cluster_mask(gradients, labels, params.rigid_threshold)
         face_gradients = triangle_deformation_gradients(surface_rest, target, faces)
         face_labels = greedy_clusters(face_gradients, face_graph, params.gradient_threshold, params.seed + k)
-        face_rigid &= rigid_cluster_mask(face_gradients, face_labels, params.rigid_threshold)
+        rigid = rigid_cluster_mask(face_gradients, face_labels, params.rigid_threshold)
+        if params.rigid_patch_area > 0:
+            rigid |= rigid_patches(face_gradients, face_graph, surface_rest, faces, params.rigid_threshold,
+                                   params.rigid_patch_area)
+        face_rigid &= rigid
     owners = boundary_facet_owners(tets, faces, len(rest))
     tet_rigid[owners[face_rigid]] = True
     return tet_rigid, face_rigid

@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 
 from ..atomic import atomic_directory, recover_before_reading, write_text_atomic
 from ..errors import InputError
+from ..progress import reporter
 
 PIPELINE_JSON = "pipeline.json"
 STAGES = ("chambers", "frame", "optimize")
@@ -159,8 +160,8 @@ def read_design_inputs(rest_path: str | os.PathLike[str], target_paths: Sequence
         targets.append(v)
     names = target_names_from_paths(target_paths)
     rest_v, rest_f, targets, cleaning = clean_design_surfaces(rest_v, rest_f, targets)
-    if cleaning.changed and log is not None:
-        log(cleaning.summary(f"{rest_path} and its targets" if targets else str(rest_path)))
+    if cleaning.changed:
+        reporter(__name__, log)(cleaning.summary(f"{rest_path} and its targets" if targets else str(rest_path)))
     target_files = [str(p) for p in target_paths]
     check_design_scale(rest_v, targets, str(rest_path), target_files, units)
     # Checked here too, so that a refusal names the file rather than the target's name.
@@ -203,7 +204,7 @@ def run_design_pipeline(rest_vertices: NDArray[np.float64], faces: NDArray[np.in
     from .design_mesh import DesignMesh, build_design_mesh
     from .frame import build_frame_from_layout
 
-    say = log or (lambda line: None)
+    say = reporter(__name__, log)
     report = progress or (lambda stage, iteration, objective, hausdorff: None)
     nan = math.nan
     rest = np.asarray(rest_vertices, dtype=np.float64)

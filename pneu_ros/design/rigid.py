@@ -108,3 +108,27 @@ def rigid_cluster_mask(gradients: NDArray[np.float64], labels: NDArray[np.int64]
         deviation = np.maximum(np.abs(1.0 / singular[:, -1] - 1.0), np.abs(singular[:, 0] - 1.0))
     rigid = deviation <= rigid_threshold
     return rigid[labels]
+
+
+def rigid_patches(gradients: NDArray[np.float64], adjacency: sparse.csr_matrix, rest: NDArray[np.float64],
+                  faces: NDArray[np.int64], rigid_threshold: float, min_area: float) -> NDArray[np.bool_]:
+    """Boundary facets ``(f,)`` in a connected patch of at least ``min_area`` (m²) whose facets
+    are each within ``rigid_threshold`` of a rotation (the singular-value test of
+    :func:`rigid_cluster_mask`, per facet).
+
+    Not in the paper. Its greedy clusters grow across a patch's border into facets that differ
+    from the patch's rotation by less than the gradient threshold, so a flat end that a bend
+    only rotates joins the strained sides, and its mean F is no rotation. This finds the patch.
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    singular = np.linalg.svd(gradients, compute_uv=False)
+    with np.errstate(divide="ignore"):
+        deviation = np.maximum(np.abs(1.0 / singular[:, -1] - 1.0), np.abs(singular[:, 0] - 1.0))
+    candidate = deviation <= rigid_threshold
+    inside = sparse.diags(candidate.astype(np.float64))
+    _, component = connected_components(inside @ adjacency @ inside, directed=False)
+    area = 0.5 * np.linalg.norm(np.cross(rest[faces[:, 1]] - rest[faces[:, 0]], rest[faces[:, 2]] - rest[faces[:, 0]]),
+                                axis=1)
+    patch_area = np.bincount(component, weights=area * candidate)
+    return candidate & (patch_area[component] >= min_area)

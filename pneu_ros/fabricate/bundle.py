@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 
 from ..atomic import recover_before_reading
 from ..errors import ConvergenceError, InputError
+from ..progress import reporter
 from .output import check_output_directory, write_fabrication
 from ..optimize.palette import Palette, load_palette
 from .pipeline import FabricateParams, FabricationInput, FabricationResult, Simulator, fabricate
@@ -182,7 +183,6 @@ def fabricate_bundle(bundle_dir: str | os.PathLike[str], output_dir: str | os.Pa
         else:
             raise InputError(f"--port: {key!r} is not a chamber index or one of {', '.join(design.chamber_names)}")
     result = fabricate(design, params, palette, index_ports, bundle_simulator(bundle, design), progress)
-    if progress:
-        progress("write files")
+    reporter(__name__, progress)("write files")
     files = write_fabrication(out, result, design, params.picture_dpi, pictures)
     return dataclasses.replace(result, directory=out, files=tuple(files))

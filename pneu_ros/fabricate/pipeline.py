@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError
+from ..progress import reporter
 from ..mesh import TetMesh
 from .channels import (Channel, ChannelParams, channel_is_open, point_segment_distances, resample_polyline,
                        route_channels)
@@ -30,6 +31,9 @@ from .csg import SCALE, channel_solid, from_manifold, object_solid, to_manifold
 from ..optimize.palette import Palette, Quantization, load_palette, quantize_design
 from .parts import PartSurface, make_parts_manifold
 from .split import CutPlane, split_surface, suggest_cut_planes
+
+# Print pieces after the cuts: {side signs: {palette index: (V (k, 3) m, F (g, 3))}}.
+Pieces = dict[tuple[int, ...], dict[int, tuple[NDArray[np.float64], NDArray[np.int64]]]]
 
 # Simulates a design: Young's modulus per tet (m,) Pa -> deformed tet-mesh vertices (n, 3) m per target.
 Simulator = Callable[[NDArray[np.float64], NDArray[np.float64]], Sequence[NDArray[np.float64]]]
@@ -207,7 +211,7 @@ class FabricationResult:
     reassigned_tets: int
     parts: dict[int, PartSurface]
     planes: tuple[CutPlane, ...]
-    pieces: dict[tuple[int, ...], dict[int, tuple[NDArray[np.float64], NDArray[np.int64]]]]
+    pieces: Pieces
     checks: dict[str, dict[str, Any]]
     volumes: dict[str, float]
     hausdorff_continuous: tuple[float, ...] | None
@@ -324,6 +328,176 @@ def _wall_thickness(design: FabricationInput, channels: Sequence[Channel]) -> tu
     return (min(walls.values()) if walls else float("inf")), walls
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class _TetMaterials:
+    """Per tet ``(m,)``: the printed material and the moduli (Pa) and ν of the three simulations.
+
+    The quantized simulation isolates what quantizing the frame does: tets still printed in
+    their base material keep the design's modulus and ν; the printed one takes the palette's.
+    """
+
+    label: NDArray[np.int64]
+    design_modulus: NDArray[np.float64]
+    design_poisson: NDArray[np.float64]
+    quantized_modulus: NDArray[np.float64]
+    quantized_poisson: NDArray[np.float64]
+    printed_modulus: NDArray[np.float64]
+    printed_poisson: NDArray[np.float64]
+
+
+def _tet_materials(design: FabricationInput, palette: Palette, quantization: Quantization, kind: NDArray[np.int64],
+                   label: NDArray[np.int64]) -> _TetMaterials:
+    design_modulus = np.asarray(design.youngs_modulus, dtype=np.float64).reshape(-1)
+    design_poisson = np.broadcast_to(np.asarray(design.poisson_ratio, dtype=np.float64), (design.mesh.n_tets,))
+    keeps_base = (kind != 2) & (label == quantization.material)
+    printed_modulus, printed_poisson = palette.youngs_moduli[label], palette.poisson_ratios[label]
+    return _TetMaterials(label=label, design_modulus=design_modulus, design_poisson=design_poisson,
+                         quantized_modulus=np.where(keeps_base, design_modulus, printed_modulus),
+                         quantized_poisson=np.where(keeps_base, design_poisson, printed_poisson),
+                         printed_modulus=printed_modulus, printed_poisson=printed_poisson)
+
+
+def _print_surfaces(design: FabricationInput, params: FabricateParams, palette: Palette, material: NDArray[np.int64],
+                    channels: tuple[Channel, ...]
+                    ) -> tuple[dict[int, PartSurface], NDArray[np.int64], int, tuple[Channel, ...], float]:
+    """One 2-manifold surface per printed material with the channels cut out exactly.
+
+    Returns the parts by palette index, the printed material per tet after the pinch repair,
+    how many tets the repair reassigned, the channels with the volume each removes (m³), and
+    the volume all channels remove together (m³).
+    """
+    mesh = design.mesh
+    tet_parts, label, reassigned = make_parts_manifold(mesh.vertices, mesh.tets, material,
+                                                       params.split_vertex_separation)
+    # The channels are exact capsule chains cut from every part (module csg), not tets.
+    tube = channel_solid([c.centerline for c in channels], params.channel_radius, params.channel_segments)
+    parts: dict[int, PartSurface] = {}
+    for index, surface in tet_parts.items():
+        cut = to_manifold(surface.vertices, surface.faces, f"print surface {palette.materials[index].name}") - tube
+        if cut.is_empty():
+            continue
+        v, f = from_manifold(cut)
+        parts[index] = PartSurface(v, f, np.full(len(v), -1, dtype=np.int64), np.full(len(f), -1, dtype=np.int64),
+                                   surface.n_split_vertices)
+    solid = object_solid(mesh.vertices, design.outer_faces, design.chamber_faces)
+    channels = tuple(dataclasses.replace(c, removed_volume=float(
+        (solid ^ channel_solid([c.centerline], c.radius, params.channel_segments)).volume()) / SCALE ** 3)
+        for c in channels)
+    return parts, label, reassigned, channels, float((solid ^ tube).volume()) / SCALE ** 3
+
+
+def _check_print(design: FabricationInput, params: FabricateParams, palette: Palette, parts: dict[int, PartSurface],
+                 channels: tuple[Channel, ...], channel_volume: float
+                 ) -> tuple[dict[str, dict[str, Any]], dict[str, float], float]:
+    """The print checks (watertight, no self-intersection, no overlap between materials, volume,
+    open channels, wall thickness); returns them, the volumes (m³) and the thinnest wall (m)."""
+    import manifold3d
+
+    from ..mesh import signed_volume
+    from .export import surface_is_watertight, surface_self_intersects
+
+    mesh = design.mesh
+    checks: dict[str, dict[str, Any]] = {}
+    watertight = {palette.materials[k].name: surface_is_watertight(s.vertices, s.faces) for k, s in parts.items()}
+    checks["watertight"] = {"pass": all(watertight.values()), "watertight": watertight}
+    intersecting = {palette.materials[k].name: surface_self_intersects(s.vertices, s.faces) for k, s in parts.items()}
+    checks["no_self_intersection"] = {"pass": not any(intersecting.values()), "intersecting": intersecting}
+    # Overlap between materials: what the parts' volumes add up to beyond their exact union.
+    # Split copies at saddle vertices move up to split_vertex_separation into a neighbour
+    # (module parts), so the check bounds the overlap's mean depth over the parts' surfaces.
+    solids = [to_manifold(s.vertices, s.faces, f"print surface {palette.materials[k].name}") for k, s in parts.items()]
+    total = float(sum(solid.volume() for solid in solids))
+    union = float(manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add).volume()) if solids else 0.0
+    overlap = max(0.0, total - union) / SCALE ** 3
+    area = float(sum(solid.surface_area() for solid in solids)) / SCALE ** 2
+    depth = overlap / area if area > 0 else 0.0
+    checks["material_overlap"] = {"pass": depth <= 0.01 * params.split_vertex_separation, "overlap_m3": overlap,
+                                  "mean_depth_m": depth, "limit_m": 0.01 * params.split_vertex_separation}
+    # From the input surfaces, not the tets: what the parts must add up to.
+    chambers_volume = float(sum(abs(signed_volume(mesh.vertices, f)) for f in design.chamber_faces))
+    object_volume = signed_volume(mesh.vertices, design.outer_faces) - chambers_volume
+    parts_volume = float(sum(s.volume for s in parts.values()))
+    expected = object_volume - channel_volume
+    volume_error = abs(parts_volume - expected) / expected
+    checks["volume"] = {"pass": volume_error <= 0.01, "relative_error": volume_error}
+    openings = {design.chamber_names[ch.chamber]: channel_is_open(
+        ch, [(s.vertices, s.faces) for s in parts.values()], mesh.vertices, design.chamber_faces, design.outer_faces)
+        for ch in channels}
+    checks["channels_connect"] = {"pass": all(o["open"] for o in openings.values()),
+                                  "chambers": {name: bool(o["open"]) for name, o in openings.items()},
+                                  "details": openings}
+    min_wall, walls = _wall_thickness(design, channels)
+    checks["min_wall_thickness"] = {"pass": min_wall >= params.min_wall_thickness, "min_m": min_wall,
+                                    "required_m": params.min_wall_thickness, "walls_m": walls}
+    volumes = {"object": object_volume, "channels": channel_volume, "parts": parts_volume, "chambers": chambers_volume}
+    return checks, volumes, min_wall
+
+
+def _split_plan(design: FabricationInput, params: FabricateParams, palette: Palette, parts: dict[int, PartSurface],
+                printed_modulus: NDArray[np.float64]
+                ) -> tuple[tuple[CutPlane, ...], Pieces, bool]:
+    """Cut planes through chambers and stiff material, the pieces they cut, and whether every
+    piece is watertight."""
+    from .export import surface_is_watertight
+
+    moduli = palette.youngs_moduli
+    stiffness = np.clip((np.log(printed_modulus) - np.log(moduli[0]))
+                        / (np.log(moduli[-1]) - np.log(moduli[0])), 0.0, 1.0)
+    planes = suggest_cut_planes(design.mesh, stiffness, design.chamber_faces, design.n_outer_vertices,
+                                params.max_cut_planes or None)
+    pieces: Pieces = {}
+    for material, surface in parts.items():
+        for key, piece in split_surface(surface.vertices, surface.faces, planes).items():
+            pieces.setdefault(key, {})[material] = piece
+    pieces = dict(sorted(pieces.items()))
+    watertight = all(surface_is_watertight(v, f) for piece in pieces.values() for v, f in piece.values())
+    return planes, pieces, watertight
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Simulations:
+    """The continuous, quantized and printed designs simulated under the design's pressures."""
+
+    continuous: tuple[NDArray[np.float64], ...] = ()
+    quantized: tuple[NDArray[np.float64], ...] = ()
+    printed: tuple[NDArray[np.float64], ...] = ()
+    hausdorff_continuous: Any = None
+    hausdorff_quantized: Any = None
+    hausdorff_printed: Any = None
+    strength: Any = None
+
+
+def _simulate(design: FabricationInput, params: FabricateParams, palette: Palette, simulator: Simulator | None,
+              materials: _TetMaterials) -> _Simulations:
+    """Simulate the three designs (channels left out: the paper finds a 2 mm channel has little
+    effect), their Hausdorff distances to the targets, and the printed design's strength."""
+    simulate = simulator if simulator is not None else fem_simulator(design)
+    continuous = tuple(simulate(materials.design_modulus, materials.design_poisson))
+    quantized = tuple(simulate(materials.quantized_modulus, materials.quantized_poisson))
+    hausdorff_quantized = _hausdorff(design, quantized, params)
+    printed: tuple[NDArray[np.float64], ...] = ()
+    hausdorff_printed = strength = None
+    if params.simulate_printed:
+        if (np.allclose(materials.printed_modulus, materials.quantized_modulus, rtol=1e-12, atol=0.0)
+                and np.allclose(materials.printed_poisson, materials.quantized_poisson, rtol=1e-12, atol=0.0)):
+            printed, hausdorff_printed = quantized, hausdorff_quantized
+        else:
+            printed = tuple(simulate(materials.printed_modulus, materials.printed_poisson))
+            hausdorff_printed = _hausdorff(design, printed, params)
+        if all(np.shape(x) == (design.mesh.n_vertices, 3) for x in printed):
+            from ..fem import ElasticModel
+            from ..optimize.strength import assess_strength
+
+            model = ElasticModel(design.mesh, materials.printed_modulus, materials.printed_poisson, lame=design.lame,
+                                 element=design.element)
+            names = design.target_names or tuple(f"target {j}" for j in range(len(design.targets)))
+            strength = assess_strength(model, printed, names, materials.label, palette, design.safety_factor)
+    return _Simulations(continuous=continuous, quantized=quantized, printed=printed,
+                        hausdorff_continuous=_hausdorff(design, continuous, params),
+                        hausdorff_quantized=hausdorff_quantized, hausdorff_printed=hausdorff_printed,
+                        strength=strength)
+
+
 def fabricate(design: FabricationInput, params: FabricateParams = FabricateParams(),
               palette: Palette | None = None, ports: Mapping[int, Any] | None = None,
               simulator: Simulator | None = None, progress: Callable[[str], None] | None = None) -> FabricationResult:
@@ -338,160 +512,60 @@ def fabricate(design: FabricationInput, params: FabricateParams = FabricateParam
             when ``params.simulate`` and the design has targets.
         progress: called with the name of each step as it starts.
     """
-    from .export import surface_is_watertight, surface_self_intersects
-
-    say = progress or (lambda _step: None)
+    say = reporter(__name__, progress)
     palette = palette if palette is not None else load_palette()
     timings: dict[str, float] = {}
-    mesh = design.mesh
     kind = np.asarray(design.tet_kind, dtype=np.int64).reshape(-1)
-
-    start = time.perf_counter()
-    say("quantize")
-    quantization = quantize_design(palette, design.youngs_modulus, kind, design.tet_group)
-    timings["quantize"] = time.perf_counter() - start
-
-    start = time.perf_counter()
-    say("channels")
     moduli = palette.youngs_moduli
-    channels = route_channels(mesh, quantization.youngs_modulus, kind, design.chamber_faces, design.outer_faces,
-                              params.channel_params(), ports, modulus_range=(float(moduli[0]), float(moduli[-1])))
-    timings["channels"] = time.perf_counter() - start
 
-    start = time.perf_counter()
-    say("print surfaces")
-    tet_parts, label, reassigned = make_parts_manifold(mesh.vertices, mesh.tets, quantization.material,
-                                                       params.split_vertex_separation)
-    # The channels are exact capsule chains cut from every part (module csg), not tets.
-    tube = channel_solid([c.centerline for c in channels], params.channel_radius, params.channel_segments)
-    parts: dict[int, PartSurface] = {}
-    for material, surface in tet_parts.items():
-        name = palette.materials[material].name
-        cut = to_manifold(surface.vertices, surface.faces, f"print surface {name}") - tube
-        if cut.is_empty():
-            continue
-        v, f = from_manifold(cut)
-        parts[material] = PartSurface(v, f, np.full(len(v), -1, dtype=np.int64), np.full(len(f), -1, dtype=np.int64),
-                                      surface.n_split_vertices)
-    solid = object_solid(mesh.vertices, design.outer_faces, design.chamber_faces)
-    channels = tuple(dataclasses.replace(c, removed_volume=float(
-        (solid ^ channel_solid([c.centerline], c.radius, params.channel_segments)).volume()) / SCALE ** 3)
-        for c in channels)
-    channel_volume = float((solid ^ tube).volume()) / SCALE ** 3
-    printed_modulus = palette.youngs_moduli[label]
-    # The quantized simulation isolates what quantizing the frame does: tets still printed in
-    # their base material keep the design's modulus; the printed one uses the palette's.
-    design_modulus = np.asarray(design.youngs_modulus, dtype=np.float64).reshape(-1)
-    keeps_base = (kind != 2) & (label == quantization.material)
-    quantized_modulus = np.where(keeps_base, design_modulus, printed_modulus)
-    # Each printed material brings its own ν from the palette.
-    printed_poisson = palette.poisson_ratios[label]
-    design_poisson = np.broadcast_to(np.asarray(design.poisson_ratio, dtype=np.float64), (mesh.n_tets,))
-    quantized_poisson = np.where(keeps_base, design_poisson, printed_poisson)
-    # Channels are left out of the simulations (the paper: a 2 mm channel has little effect).
-    printed_sim_modulus = printed_modulus
-    timings["print_surfaces"] = time.perf_counter() - start
+    def step(name: str, key: str) -> None:
+        say(name)
+        timings[key] = time.perf_counter()
 
-    start = time.perf_counter()
-    say("checks")
-    checks: dict[str, dict[str, Any]] = {}
-    watertight = {palette.materials[k].name: surface_is_watertight(s.vertices, s.faces) for k, s in parts.items()}
-    checks["watertight"] = {"pass": all(watertight.values()), "watertight": watertight}
-    intersecting = {palette.materials[k].name: surface_self_intersects(s.vertices, s.faces) for k, s in parts.items()}
-    checks["no_self_intersection"] = {"pass": not any(intersecting.values()), "intersecting": intersecting}
-    # Overlap between materials: what the parts' volumes add up to beyond their exact union.
-    # Split copies at saddle vertices move up to split_vertex_separation into a neighbour
-    # (module parts), so the check bounds the overlap's mean depth over the parts' surfaces.
-    import manifold3d
+    def done(key: str) -> None:
+        timings[key] = time.perf_counter() - timings[key]
 
-    solids = [to_manifold(s.vertices, s.faces, f"print surface {palette.materials[k].name}") for k, s in parts.items()]
-    total = float(sum(solid.volume() for solid in solids))
-    union = float(manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add).volume()) if solids else 0.0
-    overlap = max(0.0, total - union) / SCALE ** 3
-    area = float(sum(solid.surface_area() for solid in solids)) / SCALE ** 2
-    depth = overlap / area if area > 0 else 0.0
-    checks["material_overlap"] = {"pass": depth <= 0.01 * params.split_vertex_separation, "overlap_m3": overlap,
-                                  "mean_depth_m": depth, "limit_m": 0.01 * params.split_vertex_separation}
-    from ..mesh import signed_volume
-
-    # From the input surfaces, not the tets: what the parts must add up to.
-    object_volume = signed_volume(mesh.vertices, design.outer_faces) - sum(
-        abs(signed_volume(mesh.vertices, f)) for f in design.chamber_faces)
-    parts_volume = float(sum(s.volume for s in parts.values()))
-    expected = object_volume - channel_volume
-    volume_error = abs(parts_volume - expected) / expected
-    checks["volume"] = {"pass": volume_error <= 0.01, "relative_error": volume_error}
-    openings = {design.chamber_names[ch.chamber]: channel_is_open(
-        ch, [(s.vertices, s.faces) for s in parts.values()], mesh.vertices, design.chamber_faces, design.outer_faces)
-        for ch in channels}
-    checks["channels_connect"] = {"pass": all(o["open"] for o in openings.values()),
-                                  "chambers": {name: bool(o["open"]) for name, o in openings.items()},
-                                  "details": openings}
-    min_wall, walls = _wall_thickness(design, channels)
-    checks["min_wall_thickness"] = {"pass": min_wall >= params.min_wall_thickness, "min_m": min_wall,
-                                    "required_m": params.min_wall_thickness, "walls_m": walls}
-    timings["checks"] = time.perf_counter() - start
-
-    start = time.perf_counter()
-    say("split plan")
-    stiffness = np.clip((np.log(printed_modulus) - np.log(moduli[0]))
-                        / (np.log(moduli[-1]) - np.log(moduli[0])), 0.0, 1.0)
-    planes = suggest_cut_planes(mesh, stiffness, design.chamber_faces, design.n_outer_vertices,
-                                params.max_cut_planes or None)
-    pieces: dict[tuple[int, ...], dict[int, tuple[NDArray[np.float64], NDArray[np.int64]]]] = {}
-    for material, surface in parts.items():
-        for key, piece in split_surface(surface.vertices, surface.faces, planes).items():
-            pieces.setdefault(key, {})[material] = piece
-    pieces = dict(sorted(pieces.items()))
-    piece_watertight = all(surface_is_watertight(v, f) for piece in pieces.values() for v, f in piece.values())
-    checks["pieces_watertight"] = {"pass": piece_watertight, "n_pieces": len(pieces)}
-    timings["split"] = time.perf_counter() - start
-
-    hausdorff_continuous = hausdorff_quantized = hausdorff_printed = None
-    strength = None
-    simulated_continuous: tuple[NDArray[np.float64], ...] = ()
-    simulated_quantized: tuple[NDArray[np.float64], ...] = ()
-    simulated_printed: tuple[NDArray[np.float64], ...] = ()
+    step("quantize", "quantize")
+    quantization = quantize_design(palette, design.youngs_modulus, kind, design.tet_group)
+    done("quantize")
+    step("channels", "channels")
+    channels = route_channels(design.mesh, quantization.youngs_modulus, kind, design.chamber_faces,
+                              design.outer_faces, params.channel_params(), ports,
+                              modulus_range=(float(moduli[0]), float(moduli[-1])))
+    done("channels")
+    step("print surfaces", "print_surfaces")
+    parts, label, reassigned, channels, channel_volume = _print_surfaces(design, params, palette,
+                                                                        quantization.material, channels)
+    materials = _tet_materials(design, palette, quantization, kind, label)
+    done("print_surfaces")
+    step("checks", "checks")
+    checks, volumes, min_wall = _check_print(design, params, palette, parts, channels, channel_volume)
+    done("checks")
+    step("split plan", "split")
+    planes, pieces, pieces_watertight = _split_plan(design, params, palette, parts, materials.printed_modulus)
+    checks["pieces_watertight"] = {"pass": pieces_watertight, "n_pieces": len(pieces)}
+    done("split")
+    simulations = _Simulations()
     if params.simulate and design.targets:
-        start = time.perf_counter()
-        say("simulate")
-        simulate = simulator if simulator is not None else fem_simulator(design)
-        simulated_continuous = tuple(simulate(np.asarray(design.youngs_modulus, dtype=np.float64), design_poisson))
-        simulated_quantized = tuple(simulate(quantized_modulus, quantized_poisson))
-        hausdorff_continuous = _hausdorff(design, simulated_continuous, params)
-        hausdorff_quantized = _hausdorff(design, simulated_quantized, params)
-        if params.simulate_printed:
-            if (np.allclose(printed_sim_modulus, quantized_modulus, rtol=1e-12, atol=0.0)
-                    and np.allclose(printed_poisson, quantized_poisson, rtol=1e-12, atol=0.0)):
-                simulated_printed, hausdorff_printed = simulated_quantized, hausdorff_quantized
-            else:
-                simulated_printed = tuple(simulate(printed_sim_modulus, printed_poisson))
-                hausdorff_printed = _hausdorff(design, simulated_printed, params)
-        if params.simulate_printed and all(np.shape(x) == (mesh.n_vertices, 3) for x in simulated_printed):
-            from ..fem import ElasticModel
-            from ..optimize.strength import assess_strength
-
-            model = ElasticModel(mesh, printed_sim_modulus, printed_poisson, lame=design.lame, element=design.element)
-            names = design.target_names or tuple(f"target {j}" for j in range(len(design.targets)))
-            strength = assess_strength(model, simulated_printed, names, label, palette, design.safety_factor)
-        values = list(hausdorff_quantized) + list(hausdorff_printed or ())
+        step("simulate", "simulate")
+        simulations = _simulate(design, params, palette, simulator, materials)
+        values = list(simulations.hausdorff_quantized) + list(simulations.hausdorff_printed or ())
         checks["quantized_hausdorff_finite"] = {"pass": all(np.isfinite(h) for h in values),
-                                                "values": list(hausdorff_quantized)}
-        timings["simulate"] = time.perf_counter() - start
+                                                "values": list(simulations.hausdorff_quantized)}
+        done("simulate")
 
     base_mismatch = {}
     for role_kind, index in ((0, palette.soft_index), (1, palette.rigid_index)):
-        values = design_modulus[kind == role_kind]
+        values = materials.design_modulus[kind == role_kind]
         if len(values):
             base_mismatch[palette.materials[index].name] = {
                 "palette_Pa": float(moduli[index]), "design_Pa": float(np.median(values))}
 
     return FabricationResult(
         palette=palette, quantization=quantization, channels=channels, label=label, reassigned_tets=reassigned,
-        parts=parts, planes=planes, pieces=pieces, checks=checks,
-        volumes={"object": object_volume, "channels": channel_volume, "parts": parts_volume,
-                 "chambers": float(sum(abs(signed_volume(mesh.vertices, f)) for f in design.chamber_faces))},
-        hausdorff_continuous=hausdorff_continuous, hausdorff_quantized=hausdorff_quantized,
-        simulated_continuous=simulated_continuous, simulated_quantized=simulated_quantized,
+        parts=parts, planes=planes, pieces=pieces, checks=checks, volumes=volumes,
+        hausdorff_continuous=simulations.hausdorff_continuous, hausdorff_quantized=simulations.hausdorff_quantized,
+        simulated_continuous=simulations.continuous, simulated_quantized=simulations.quantized,
         min_wall=min_wall, base_materials=base_mismatch, timings=timings,
-        hausdorff_printed=hausdorff_printed, simulated_printed=simulated_printed, strength=strength)
+        hausdorff_printed=simulations.hausdorff_printed, simulated_printed=simulations.printed,
+        strength=simulations.strength)

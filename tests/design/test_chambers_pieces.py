@@ -16,8 +16,8 @@ from pneu_ros.design._chamber_clusters import (cluster_volume_changes, descripto
 from pneu_ros.design.chambers import (ChamberParams, anchored_vertices, boundary_facet_owners,
                                       chamber_clusters, check_strain_directions, validate_inputs,
                                       violated_facets)
-from pneu_ros.design.rigid import (adjacency_matrix, greedy_clusters, rigid_cluster_mask, tet_adjacency,
-                                   triangle_adjacency)
+from pneu_ros.design.rigid import (adjacency_matrix, greedy_clusters, rigid_cluster_mask, rigid_patches,
+                                   tet_adjacency, triangle_adjacency)
 from pneu_ros.design.scenes import make_scene
 from pneu_ros.mesh import tet_deformation_gradients
 from pneu_ros.design.surfaces import (SurfaceParams, contour_chambers, rasterize_labels, refine_thickness,
@@ -81,6 +81,26 @@ def test_rigid_cluster_mask_accepts_rotations_only() -> None:
     squeezed = np.stack([np.diag([0.995, 1, 1])] * 3)
     assert rigid_cluster_mask(squeezed, np.zeros(3, dtype=np.int64), 0.01).all()
     assert not rigid_cluster_mask(squeezed * 0.98, np.zeros(3, dtype=np.int64), 0.01).any()
+
+
+def test_rigid_patches_find_the_flat_end_a_bend_only_rotates() -> None:
+    """The paper's greedy clusters grow from a bent box's top face into its strained sides, so
+    their mean F is no rotation; the patch rule finds the top face (and the side the bend keeps
+    at its length), and leaves the stretched side alone."""
+    from user_corpus import bent_box
+
+    box = bent_box()
+    rest, target, faces = box.rest * 1e-3, box.targets[0] * 1e-3, box.faces
+    gradients = triangle_deformation_gradients(rest, target, faces)
+    graph = adjacency_matrix(triangle_adjacency(faces), len(faces))
+    centre = rest[faces].mean(axis=1)
+    top, kept, stretched = centre[:, 2] > 0.0599, centre[:, 0] > 0.0149, centre[:, 0] < -0.0149
+    clustered = rigid_cluster_mask(gradients, greedy_clusters(gradients, graph, 0.03, 0), 0.01)
+    assert not clustered[top].any()
+    patches = rigid_patches(gradients, graph, rest, faces, 0.01, 1.44e-4)
+    assert patches[top].all() and patches[kept].all() and not patches[stretched].any()
+    # A patch below the area is left out (the whole box is 9e-3 m^2).
+    assert not rigid_patches(gradients, graph, rest, faces, 0.01, 9.1e-3).any()
 
 
 def test_deformation_gradients_of_tets_and_triangles() -> None:
