@@ -27,14 +27,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "fabricat
 
 from fabricate_synthetic import PRESSURE, synthetic_parts, two_chamber_design  # noqa: E402
 
-from pneu_ros.fabricate import FabricateParams, FabricationInput, fabricate, fem_simulator  # noqa: E402
+from pneu_ros.fabricate import FabricateParams, FabricationInput, fabricate, fem_shape_solver  # noqa: E402
 
 
 def synthetic(max_edge: float) -> FabricationInput:
     mesh, youngs, kind, group, outer, chamber, n_outer = synthetic_parts(0, max_edge)
     probe = FabricationInput(mesh=mesh, youngs_modulus=youngs, tet_kind=kind, tet_group=group, chamber_faces=(chamber,),
                              outer_faces=outer, pressures=(np.array([PRESSURE]),), targets=(mesh.vertices[:n_outer],))
-    target = fem_simulator(probe)(youngs)[0][:n_outer]
+    target = fem_shape_solver(probe)(youngs)[0][:n_outer]
     return FabricationInput(mesh=mesh, youngs_modulus=youngs, tet_kind=kind, tet_group=group, chamber_faces=(chamber,),
                             outer_faces=outer, pressures=probe.pressures, targets=(target,),
                             name=f"synthetic {max_edge * 1e3:g} mm")

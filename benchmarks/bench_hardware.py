@@ -13,7 +13,8 @@ import numpy as np
 
 from pneu_ros.actuate.calibration import fit_calibration, simulate_inflation_curve
 from pneu_ros.actuate.client import ValveArrayClient
-from pneu_ros.actuate.model import CalibrationParams, InflationModel, PressureObserver, simulate, synthetic_volume_curve
+from pneu_ros.actuate.model import (CalibrationParams, InflationModel, PressureObserver, integrate_pressure,
+                                    synthetic_volume_curve)
 from pneu_ros.actuate.protocol import Limits, MessageType, PulseCommand, encode_frame
 from pneu_ros.actuate.simulator import FirmwareSimulator, open_intervals
 from pneu_ros.actuate.transport import SerialTransport
@@ -93,7 +94,7 @@ def model_rows() -> list[tuple[str, str, str]]:
     for target in np.linspace(2e3, 48e3, 24):
         obs = PressureObserver(model)
         ms = model.durations([target], obs.state)[0, 0]
-        p = float(simulate(0.0, "inflate", ms / 1000.0, curve, prm))
+        p = float(integrate_pressure(0.0, "inflate", ms / 1000.0, curve, prm))
         worst = max(worst, abs(p - target) / target)
     rows = [("open-loop target error, 2..48 kPa from 0, 1 ms quantized", "<= 3 %", f"max {100 * worst:.2f} %")]
     true = CalibrationParams(sonic_conductance=3.2e-9, critical_pressure_ratio=0.35, dead_volume=4e-6,

@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from pneu_ros.fem import FemParams
-from pneu_ros.optimize.bundle import _bundle_solver, load_design_bundle, simulate_bundle
+from pneu_ros.optimize.bundle import _bundle_solver, load_design_bundle, solve_bundle_shapes
 from pneu_ros.optimize.metrics import bbox_diagonal, hausdorff_distance
 
 REFERENCE = "quadratic_mean_dilatation"
@@ -56,7 +56,7 @@ def main() -> None:
         faces = bundle.outer_faces
         for name, pressures, target in zip(bundle.target_names, bundle.pressures, bundle.targets, strict=True):
             start = time.perf_counter()
-            ours, _, ok_ours = simulate_bundle(bundle, pressures)
+            ours, _, ok_ours = solve_bundle_shapes(bundle, pressures)
             middle = time.perf_counter()
             reference, ok_reference, newton_steps = reference_solve(bundle, np.asarray(pressures))
             end = time.perf_counter()

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ConvergenceError, InputError
-from .model import CalibrationParams, VolumeCurve, inflation_response, simulate
+from .model import CalibrationParams, VolumeCurve, inflation_response, integrate_pressure
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,7 +83,7 @@ def write_inflation_csv(path: str | os.PathLike[str], curve: InflationCurve) -> 
 def simulate_inflation_curve(times: NDArray[np.float64], curve: VolumeCurve, params: CalibrationParams,
                              noise_pa: float = 0.0, seed: int = 0) -> InflationCurve:
     """A synthetic recording (valve held open from t = 0) for tests and demos, with Gaussian noise."""
-    p = simulate(0.0, "inflate", float(times[-1]) + 1.0, curve, params, t_eval=times)
+    p = integrate_pressure(0.0, "inflate", float(times[-1]) + 1.0, curve, params, t_eval=times)
     rng = np.random.default_rng(seed)
     return InflationCurve(np.asarray(times, dtype=np.float64), p + rng.normal(0.0, noise_pa, size=p.shape), "synthetic")
 

@@ -187,8 +187,8 @@ def flow_time(p_from: float, p_to: float, curve: VolumeCurve, params: Calibratio
     return float(value)
 
 
-def simulate(p0: float, kind: str, duration_s: float, curve: VolumeCurve, params: CalibrationParams,
-             t_eval: NDArray[np.float64] | None = None, dead_time: bool = True) -> NDArray[np.float64]:
+def integrate_pressure(p0: float, kind: str, duration_s: float, curve: VolumeCurve, params: CalibrationParams,
+                       t_eval: NDArray[np.float64] | None = None, dead_time: bool = True) -> NDArray[np.float64]:
     """Pressure (Pa) after a command holding one valve open for ``duration_s`` s.
 
     With ``t_eval`` (s from the command) returns p at those times (the valve stays open past
@@ -359,7 +359,7 @@ class InflationModel:
         if key not in self._pressure_cache:
             if len(self._pressure_cache) >= self.CACHE_SIZE:
                 self._pressure_cache.clear()
-            self._pressure_cache[key] = float(simulate(key[3], kind, ms / 1000.0, self.curves[chamber],
+            self._pressure_cache[key] = float(integrate_pressure(key[3], kind, ms / 1000.0, self.curves[chamber],
                                                        self.params[chamber]))
         return self._pressure_cache[key]
 

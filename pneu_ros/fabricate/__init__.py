@@ -9,13 +9,13 @@ from .channels import Channel, ChannelParams, channel_connects, channel_is_open,
 from .output import write_fabrication
 from ..optimize.palette import Material, Palette, Quantization, load_palette, quantize_design
 from .parts import PartSurface, make_parts_manifold
-from .pipeline import FabricateParams, FabricationInput, FabricationResult, fabricate, fem_simulator
+from .pipeline import FabricateParams, FabricationInput, FabricationResult, fabricate, fem_shape_solver
 from .split import CutPlane, split_surface, suggest_cut_planes
 
 __all__ = [
     "Channel", "ChannelParams", "CutPlane", "FabricateParams", "FabricationInput", "FabricationResult", "Material",
     "Palette", "PartSurface", "Quantization", "channel_connects", "channel_is_open", "fabricate", "fabricate_bundle",
-    "fabricate_params", "fem_simulator", "load_fabrication_input", "load_palette",
+    "fabricate_params", "fem_shape_solver", "load_fabrication_input", "load_palette",
     "make_parts_manifold", "quantize_design", "route_channels", "split_surface", "suggest_cut_planes",
     "write_fabrication",
 ]

@@ -4,7 +4,7 @@ Reads the bundle (:func:`pneu_ros.optimize.bundle.load_design_bundle`: mesh, E p
 chamber and outer faces, pressures, names), the tet kinds and groups from its
 ``simulation.npz``, and the targets: from the bundle itself when it carries them (a
 ``targets`` field, or ``targets_<j>`` arrays in ``simulation.npz``), else from the design mesh
-in ``DIR/frame/``. Simulates with :func:`pneu_ros.optimize.bundle.simulate_bundle`, the same
+in ``DIR/frame/``. Simulates with :func:`pneu_ros.optimize.bundle.solve_bundle_shapes`, the same
 solver set-up the optimizer used.
 """
 
@@ -26,7 +26,7 @@ from ..errors import ConvergenceError, InputError
 from ..progress import reporter
 from .output import check_output_directory, write_fabrication
 from ..optimize.palette import Palette, load_palette
-from .pipeline import FabricateParams, FabricationInput, FabricationResult, Simulator, fabricate
+from .pipeline import FabricateParams, FabricationInput, FabricationResult, ShapeSolver, fabricate
 
 FABRICATION_DIR = "fabrication"
 
@@ -121,16 +121,16 @@ def fabricate_params(config: FabricateParams | Mapping[str, Any] | None) -> Fabr
     return build_params(FabricateParams, section, "fabricate")
 
 
-def bundle_simulator(bundle: Any, design: FabricationInput) -> Simulator:
+def bundle_shape_solver(bundle: Any, design: FabricationInput) -> ShapeSolver:
     """Simulate a modulus field on the bundle's set-up at each target's pressures (every vertex, m)."""
-    from ..optimize.bundle import simulate_bundle
+    from ..optimize.bundle import solve_bundle_shapes
 
     def simulate(youngs_modulus: NDArray[np.float64], poisson_ratio: NDArray[np.float64]) -> list[NDArray[np.float64]]:
         variant = dataclasses.replace(bundle, youngs_modulus=np.asarray(youngs_modulus, dtype=np.float64),
                                       poisson_ratio=np.asarray(poisson_ratio, dtype=np.float64))
         out = []
         for name, pressures in zip(design.target_names, design.pressures, strict=True):
-            outer, _, converged = simulate_bundle(variant, pressures, whole_mesh=True)
+            outer, _, converged = solve_bundle_shapes(variant, pressures, whole_mesh=True)
             if not converged:
                 raise ConvergenceError(f"simulate: {name}: equilibrium did not converge")
             out.append(outer)
@@ -182,7 +182,7 @@ def fabricate_bundle(bundle_dir: str | os.PathLike[str], output_dir: str | os.Pa
             index_ports[int(key)] = point
         else:
             raise InputError(f"--port: {key!r} is not a chamber index or one of {', '.join(design.chamber_names)}")
-    result = fabricate(design, params, palette, index_ports, bundle_simulator(bundle, design), progress)
+    result = fabricate(design, params, palette, index_ports, bundle_shape_solver(bundle, design), progress)
     reporter(__name__, progress)("write files")
     files = write_fabrication(out, result, design, params.picture_dpi, pictures)
     return dataclasses.replace(result, directory=out, files=tuple(files))

@@ -36,7 +36,7 @@ from .split import CutPlane, split_surface, suggest_cut_planes
 Pieces = dict[tuple[int, ...], dict[int, tuple[NDArray[np.float64], NDArray[np.int64]]]]
 
 # Simulates a design: Young's modulus per tet (m,) Pa -> deformed tet-mesh vertices (n, 3) m per target.
-Simulator = Callable[[NDArray[np.float64], NDArray[np.float64]], Sequence[NDArray[np.float64]]]
+ShapeSolver = Callable[[NDArray[np.float64], NDArray[np.float64]], Sequence[NDArray[np.float64]]]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -259,8 +259,8 @@ class FabricationResult:
         return line
 
 
-def fem_simulator(design: FabricationInput, fem_params: Any = None) -> Simulator:
-    """A :data:`Simulator` that runs the FEM core under the design's pressures, one solve per target."""
+def fem_shape_solver(design: FabricationInput, fem_params: Any = None) -> ShapeSolver:
+    """A :data:`ShapeSolver` that runs the FEM core under the design's pressures, one solve per target."""
     from ..errors import ConvergenceError
     from ..fem import ElasticModel
     from ..fem.equilibrium import solve_equilibrium
@@ -467,11 +467,11 @@ class _Simulations:
     strength: Any = None
 
 
-def _simulate(design: FabricationInput, params: FabricateParams, palette: Palette, simulator: Simulator | None,
+def _simulate(design: FabricationInput, params: FabricateParams, palette: Palette, shape_solver: ShapeSolver | None,
               materials: _TetMaterials) -> _Simulations:
     """Simulate the three designs (channels left out: the paper finds a 2 mm channel has little
     effect), their Hausdorff distances to the targets, and the printed design's strength."""
-    simulate = simulator if simulator is not None else fem_simulator(design)
+    simulate = shape_solver if shape_solver is not None else fem_shape_solver(design)
     continuous = tuple(simulate(materials.design_modulus, materials.design_poisson))
     quantized = tuple(simulate(materials.quantized_modulus, materials.quantized_poisson))
     hausdorff_quantized = _hausdorff(design, quantized, params)
@@ -500,7 +500,8 @@ def _simulate(design: FabricationInput, params: FabricateParams, palette: Palett
 
 def fabricate(design: FabricationInput, params: FabricateParams = FabricateParams(),
               palette: Palette | None = None, ports: Mapping[int, Any] | None = None,
-              simulator: Simulator | None = None, progress: Callable[[str], None] | None = None) -> FabricationResult:
+              shape_solver: ShapeSolver | None = None, progress: Callable[[str], None] | None = None
+              ) -> FabricationResult:
     """Quantize, route channels, build and check the print surfaces, plan cuts, and simulate.
 
     Args:
@@ -508,7 +509,7 @@ def fabricate(design: FabricationInput, params: FabricateParams = FabricateParam
         params: fabrication settings.
         palette: the printer's materials (default ``config/materials.yaml``).
         ports: optional ``{chamber index: (3,) m}`` channel exit points.
-        simulator: how to simulate a modulus field (default :func:`fem_simulator`); used only
+        shape_solver: the deformed shapes of a modulus field (default :func:`fem_shape_solver`); used only
             when ``params.simulate`` and the design has targets.
         progress: called with the name of each step as it starts.
     """
@@ -548,7 +549,7 @@ def fabricate(design: FabricationInput, params: FabricateParams = FabricateParam
     simulations = _Simulations()
     if params.simulate and design.targets:
         step("simulate", "simulate")
-        simulations = _simulate(design, params, palette, simulator, materials)
+        simulations = _simulate(design, params, palette, shape_solver, materials)
         values = list(simulations.hausdorff_quantized) + list(simulations.hausdorff_printed or ())
         checks["quantized_hausdorff_finite"] = {"pass": all(np.isfinite(h) for h in values),
                                                 "values": list(simulations.hausdorff_quantized)}

@@ -21,7 +21,7 @@ Files in the bundle directory:
   ``volume_curves`` format, with the sweep's settings and the checksum of the two files above.
 
 :func:`load_design_bundle` reads it back as a frozen :class:`DesignBundle`;
-:func:`simulate_bundle` and :func:`volume_pressure_curve` run the FEM on it.
+:func:`solve_bundle_shapes` and :func:`volume_pressure_curve` run the FEM on it.
 """
 
 from __future__ import annotations
@@ -295,7 +295,7 @@ def _bundle_solver(bundle: DesignBundle, element: str | None = None) -> Equilibr
     return EquilibriumSolver(model, bundle.chamber_faces, bundle.fixed if bundle.fixed.any() else None)
 
 
-def simulate_bundle(bundle: DesignBundle, pressures: ArrayLike, fem_params: Any = None,
+def solve_bundle_shapes(bundle: DesignBundle, pressures: ArrayLike, fem_params: Any = None,
                     x0: NDArray[np.float64] | None = None, whole_mesh: bool = False
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64], bool]:
     """Simulate the design at gauge ``pressures (C,)`` Pa with the bundle's tet element.

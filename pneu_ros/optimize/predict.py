@@ -3,7 +3,7 @@
 :class:`ShapePredictor` wraps a :class:`~pneu_ros.optimize.bundle.DesignBundle`: it simulates
 the design at commanded gauge pressures (started from the known state nearest in pressure, the
 rest shape or a target's optimized equilibrium, see
-:func:`~pneu_ros.optimize.bundle.simulate_bundle`; and cached, since a pose sequence repeats
+:func:`~pneu_ros.optimize.bundle.solve_bundle_shapes`; and cached, since a pose sequence repeats
 the same few pressure vectors), finds the
 nearest target and its Hausdorff mismatch, and samples each chamber's V(p) curve for the
 valve driver's inflation-time model. The curves take tens of seconds to sweep, so they are
@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..atomic import write_text_atomic
 from ..errors import InputError
 from ..fem.equilibrium import rigid_align
-from .bundle import VOLUME_CURVES_JSON, DesignBundle, bundle_checksum, simulate_bundle, volume_pressure_curve
+from .bundle import VOLUME_CURVES_JSON, DesignBundle, bundle_checksum, solve_bundle_shapes, volume_pressure_curve
 from .metrics import bbox_diagonal, hausdorff_distance
 
 
@@ -77,7 +77,7 @@ class ShapePredictor:
         with self._lock:
             if key in self._cache:
                 return self._cache[key]
-            vertices, volumes, converged = simulate_bundle(self.bundle, p)
+            vertices, volumes, converged = solve_bundle_shapes(self.bundle, p)
             nearest, mismatch, vertices = self._nearest_target(vertices, at_rest=not np.any(p))
             prediction = Prediction(p, vertices, volumes, converged, nearest, mismatch)
             if len(self._cache) >= self.cache_size:

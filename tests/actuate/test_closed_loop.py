@@ -8,7 +8,7 @@ from pneu_ros.actuate.client import ValveArrayClient
 from pneu_ros.actuate.closed_loop import HysteresisController, inflate_closed_loop, read_sensor
 from pneu_ros.actuate.emulator import DeviceEmulator
 from pneu_ros.actuate.hardware import ClosedLoopParams, SensorParams
-from pneu_ros.actuate.model import CalibrationParams, simulate, synthetic_volume_curve
+from pneu_ros.actuate.model import CalibrationParams, integrate_pressure, synthetic_volume_curve
 from pneu_ros.actuate.transport import EmulatorTransport, ManualClock
 from pneu_ros.errors import HardwareError, InputError
 
@@ -34,7 +34,7 @@ class Plant:
         for t, pin, value in events[self.seen:] + [(now_us / 1000.0, None, None)]:
             open_kind = "inflate" if self.valves["c0_inflate"] else "exhaust" if self.valves["c0_exhaust"] else None
             if open_kind and t > self.t_ms:
-                self.p = float(simulate(self.p, open_kind, (t - self.t_ms) / 1000.0, self.curve, self.params,
+                self.p = float(integrate_pressure(self.p, open_kind, (t - self.t_ms) / 1000.0, self.curve, self.params,
                                         dead_time=False))
             self.t_ms = max(self.t_ms, t)
             if pin in self.valves:

@@ -16,7 +16,7 @@ from pneu_ros.actuate.model import (
     VolumeCurve,
     flow_time,
     inflation_response,
-    simulate,
+    integrate_pressure,
     synthetic_volume_curve,
 )
 from pneu_ros.errors import InputError, RefusedError
@@ -86,10 +86,11 @@ def test_reaches_targets_within_3_percent_on_the_plant():
 def test_quadrature_and_time_integration_agree():
     curve, prm = synthetic_volume_curve(), CalibrationParams(supply_pressure=TANK, process="adiabatic")
     t = flow_time(5e3, 35e3, curve, prm)
-    assert float(simulate(5e3, "inflate", t + prm.valve_dead_time, curve, prm)) == pytest.approx(35e3, rel=1e-4)
+    after = float(integrate_pressure(5e3, "inflate", t + prm.valve_dead_time, curve, prm))
+    assert after == pytest.approx(35e3, rel=1e-4)
     times = np.linspace(0, 0.4, 41)
-    assert np.allclose(inflation_response(times, curve, prm), simulate(0.0, "inflate", 1.0, curve, prm, t_eval=times),
-                       atol=5.0)
+    assert np.allclose(inflation_response(times, curve, prm),
+                       integrate_pressure(0.0, "inflate", 1.0, curve, prm, t_eval=times), atol=5.0)
     # Adiabatic filling heats the gas: the pressure rises faster than isothermal.
     assert t < flow_time(5e3, 35e3, curve, CalibrationParams(supply_pressure=TANK))
     # Choked flow at first: the early rise is nearly linear in time.
@@ -157,7 +158,7 @@ def test_tabulated_flow_time_matches_the_quadrature():
 
 def test_tabulated_pressure_after_matches_the_ode():
     """pressure_after (the observer's step, from the table) agrees with simulate's ODE solve."""
-    from pneu_ros.actuate.model import CalibrationParams, InflationModel, simulate, synthetic_volume_curve
+    from pneu_ros.actuate.model import CalibrationParams, InflationModel, integrate_pressure, synthetic_volume_curve
 
     curve, params = synthetic_volume_curve(), CalibrationParams(supply_pressure=TANK)
     model = InflationModel(curve, params, 1, max_pulse_ms=2000, full_vent_ms=1500)
@@ -166,7 +167,7 @@ def test_tabulated_pressure_after_matches_the_ode():
         p0 = float(rng.uniform(0.0, 0.9 * params.supply_pressure))
         ms = int(rng.integers(1, 1500))
         for kind in ("inflate", "exhaust"):
-            want = float(simulate(p0, kind, ms / 1000.0, curve, params))
+            want = float(integrate_pressure(p0, kind, ms / 1000.0, curve, params))
             assert model.pressure_after(0, p0, kind, ms) == pytest.approx(want, abs=1.0), (p0, kind, ms)
     assert model._pressure_cache == {}  # all answered from the table
 

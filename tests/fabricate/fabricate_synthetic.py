@@ -50,13 +50,13 @@ def synthetic_design(with_targets: bool = True, seed: int = 0) -> FabricationInp
                               chamber_faces=(chamber,), outer_faces=outer, name="synthetic cylinder")
     if not with_targets:
         return design
-    from pneu_ros.fabricate import fem_simulator
+    from pneu_ros.fabricate import fem_shape_solver
 
     pressures = (np.array([PRESSURE]),)
     probe = FabricationInput(mesh=mesh, youngs_modulus=youngs, tet_kind=kind, tet_group=group,
                              chamber_faces=(chamber,), outer_faces=outer, pressures=pressures,
                              targets=(mesh.vertices[:n_outer],))
-    target = fem_simulator(probe)(youngs, np.full(mesh.n_tets, probe.poisson_ratio))[0][:n_outer]
+    target = fem_shape_solver(probe)(youngs, np.full(mesh.n_tets, probe.poisson_ratio))[0][:n_outer]
     return FabricationInput(mesh=mesh, youngs_modulus=youngs, tet_kind=kind, tet_group=group,
                             chamber_faces=(chamber,), outer_faces=outer, pressures=pressures, targets=(target,),
                             target_names=("inflate",), chamber_names=("chamber",), name="synthetic cylinder")

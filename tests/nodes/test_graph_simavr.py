@@ -21,7 +21,7 @@ from pneu_msgs.msg import Design, ValveCommand
 from pneu_ros.actuate.client import ValveArrayClient
 from pneu_ros.actuate.driver import load_volume_curves
 from pneu_ros.actuate.hardware import load_calibration, load_hardware_config
-from pneu_ros.actuate.model import InflationModel, simulate
+from pneu_ros.actuate.model import InflationModel, integrate_pressure
 from pneu_ros.actuate.simulator import FirmwareSimulator, build_firmware, open_intervals
 from pneu_ros.actuate.transport import SerialTransport
 from pneu_ros.nodes.graph_client import GraphClient
@@ -113,7 +113,7 @@ def test_valve_pins_follow_the_sequence_pressures(ros, simulator, firmware_clock
                 continue
             start, end, kind = next(pulse_iter)
             open_s = min(end - start, 5000.0) / 1000.0
-            pressure = float(simulate(pressure, kind, open_s,
+            pressure = float(integrate_pressure(pressure, kind, open_s,
                                       curves[chamber], calibration))
             target = 0.0 if command.target_index < 0 else PRESSURES[command.target_index][chamber]
             if target == 0.0:

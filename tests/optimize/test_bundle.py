@@ -7,7 +7,7 @@ import pytest
 
 from pneu_ros.errors import InputError
 from pneu_ros.mesh import read_surface, read_tet_mesh
-from pneu_ros.optimize import load_design_bundle, simulate_bundle, volume_pressure_curve
+from pneu_ros.optimize import load_design_bundle, solve_bundle_shapes, volume_pressure_curve
 
 
 @pytest.fixture(scope="module")
@@ -59,10 +59,10 @@ def test_simulating_the_bundle_reproduces_the_design(bundle_dir) -> None:
     out, problem, result = bundle_dir
     bundle = load_design_bundle(out)
     assert bundle.mesh.n_tets == problem.mesh.n_tets and bundle.n_outer == problem.n_outer
-    outer, volumes, converged = simulate_bundle(bundle, bundle.pressures[0])
+    outer, volumes, converged = solve_bundle_shapes(bundle, bundle.pressures[0])
     assert converged
     np.testing.assert_allclose(outer, result.outer_positions[0], atol=1e-9)
-    rest_volume = simulate_bundle(bundle, [0.0])[1][0]
+    rest_volume = solve_bundle_shapes(bundle, [0.0])[1][0]
     assert volumes[0] > rest_volume
     curve = volume_pressure_curve(bundle, "chamber_0", [0.0, 5e4, 1e5, 2e5])
     assert curve[0] == pytest.approx(rest_volume)
@@ -75,7 +75,7 @@ def test_bad_bundle_requests_are_input_errors(bundle_dir, tmp_path) -> None:
         load_design_bundle(tmp_path)
     bundle = load_design_bundle(out)
     with pytest.raises(InputError, match="2 values for 1 chambers"):
-        simulate_bundle(bundle, [1.0, 2.0])
+        solve_bundle_shapes(bundle, [1.0, 2.0])
     with pytest.raises(InputError, match="not one of"):
         volume_pressure_curve(bundle, "chamber_9", [1.0])
 
@@ -132,6 +132,6 @@ def test_simulation_starts_from_the_known_state_nearest_in_pressure(bundle_dir, 
 
     monkeypatch.setattr(bundle_module, "_bundle_solver", lambda _bundle, _element=None: Recording())
     design = bundle.pressures[0]
-    assert simulate_bundle(bundle, design)[2] and starts == ["equilibrium"]
+    assert solve_bundle_shapes(bundle, design)[2] and starts == ["equilibrium"]
     starts.clear()
-    assert simulate_bundle(bundle, 0.1 * design)[2] and starts == ["rest"]
+    assert solve_bundle_shapes(bundle, 0.1 * design)[2] and starts == ["rest"]

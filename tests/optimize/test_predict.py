@@ -19,9 +19,9 @@ def test_bundle_keeps_its_targets_and_equilibria(bundle) -> None:
     # The optimized equilibrium, from which re-simulations of large pressures warm-start.
     (x,) = bundle.equilibria
     assert x.shape == bundle.mesh.vertices.shape
-    from pneu_ros.optimize.bundle import simulate_bundle
+    from pneu_ros.optimize.bundle import solve_bundle_shapes
 
-    outer, _, converged = simulate_bundle(bundle, bundle.pressures[0])
+    outer, _, converged = solve_bundle_shapes(bundle, bundle.pressures[0])
     assert converged and np.abs(outer - x[: bundle.n_outer]).max() < 1e-6 + 1e-3 * np.ptp(x)
 
 
