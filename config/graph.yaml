@@ -15,12 +15,12 @@
 /**/valve_driver_node:
   ros__parameters:
     port: ""                       # pyserial URL, a simulator pty, or emulator://
-    baud: 115200
+    baudrate: 0                    # 0 = hardware.yaml's serial.baudrate; likewise timeout_s, retries (-1), heartbeat_interval_s
     hardware_file: ""              # "" = config/hardware.yaml
     calibration_file: ""           # "" = the file hardware.yaml names
-    link_timeout: 0.25             # s per attempt
-    retries: 3
-    heartbeat_period: 0.08         # s; <= heartbeat_ms / 3 (250 ms): a beat held back 170 ms still arrives in time
+    timeout_s: 0.0                 # s per attempt
+    retries: -1
+    heartbeat_interval_s: 0.0      # s; <= heartbeat_ms / 3: one beat held back still arrives in time
     heartbeat_timeout_ms: 0        # 0 = hardware.yaml's heartbeat_ms; a value can only tighten it
     max_pulse_ms: 0                # 0 = hardware.yaml's cap; a value can only tighten it
     supply_pressure: 0.0           # Pa gauge; 0 keeps the calibration's

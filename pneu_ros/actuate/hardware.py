@@ -43,6 +43,26 @@ class SerialParams:
     open_settle_s: float = 2.0
     heartbeat_interval_s: float = 0.08
 
+    def __post_init__(self) -> None:
+        from ..config import check_ranges
+
+        check_ranges(self, "serial", positive=("baudrate", "timeout_s", "heartbeat_interval_s"),
+                     non_negative=("retries", "reconnect_attempts", "backoff_s", "backoff_max_s", "open_settle_s"))
+
+
+def serial_settings(serial: SerialParams, baudrate: int = 0, timeout_s: float = 0.0, retries: int = -1,
+                    heartbeat_interval_s: float = 0.0) -> SerialParams:
+    """``serial`` (hardware.yaml's) with what a caller sets, such as valve_driver_node's
+    parameters of the same names; 0 (-1 for ``retries``) keeps the file's value.
+
+    >>> serial_settings(SerialParams(), baudrate=57600).baudrate, serial_settings(SerialParams()).timeout_s
+    (57600, 0.25)
+    """
+    return dataclasses.replace(
+        serial, baudrate=baudrate or serial.baudrate, timeout_s=timeout_s or serial.timeout_s,
+        retries=serial.retries if retries == -1 else retries,
+        heartbeat_interval_s=heartbeat_interval_s or serial.heartbeat_interval_s)
+
 
 @dataclasses.dataclass(frozen=True)
 class SensorParams:
@@ -129,8 +149,11 @@ def load_hardware_config(path: str | os.PathLike[str] | None = None) -> Hardware
     firmware_pins = read_pin_map()
     if pins != firmware_pins:
         raise InputError(f"{p}: pins {pins} differ from firmware/pinmap.h {firmware_pins}")
-    serial = build_params(SerialParams, data.get("serial"), "serial")
-    # The same rule as valve_driver_node's heartbeat_period: one late beat must not vent.
+    try:
+        serial = build_params(SerialParams, data.get("serial"), "serial")
+    except InputError as exc:
+        raise InputError(f"{p}: {exc}") from None
+    # The same rule as valve_driver_node's heartbeat_interval_s: one late beat must not vent.
     if not 0 < serial.heartbeat_interval_s * 1000.0 <= limits.heartbeat_ms / 3.0:
         raise InputError(f"{p}: serial.heartbeat_interval_s {serial.heartbeat_interval_s} s must be > 0 and at most "
                          f"a third of limits.heartbeat_ms {limits.heartbeat_ms}: "

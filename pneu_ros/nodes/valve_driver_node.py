@@ -77,9 +77,11 @@ from ..actuate.driver import (
 )
 from ..actuate.hardware import (
     SensorParams,
+    SerialParams,
     calibration_file_of,
     load_calibration,
     load_hardware_config,
+    serial_settings,
 )
 from ..actuate.model import CalibrationParams, InflationModel, VolumeCurve
 from ..actuate.protocol import DeviceStatus, Limits
@@ -109,8 +111,8 @@ def _int_range(lo: int, hi: int) -> list[IntegerRange]:
 
 #: Parameters read at configure (the rest: volume_curves_service and autostart are read once, at
 #: start; max_target_age and atmospheric_pressure at each use).
-CONFIGURE_PARAMETERS = ("port", "baud", "hardware_file", "calibration_file", "link_timeout", "retries",
-                        "heartbeat_period", "heartbeat_timeout_ms", "max_pulse_ms", "supply_pressure",
+CONFIGURE_PARAMETERS = ("port", "baudrate", "hardware_file", "calibration_file", "timeout_s", "retries",
+                        "heartbeat_interval_s", "heartbeat_timeout_ms", "max_pulse_ms", "supply_pressure",
                         "volume_curves", "status_period")
 
 #: The component part of the diagnostic status name, "<node name>: valve array".
@@ -143,15 +145,20 @@ class ValveDriverNode(LifecycleNode):
         super().__init__("valve_driver_node")
         d = self.declare_parameter
         d("port", "", ParameterDescriptor(description="pyserial URL of the valve array, or emulator://"))
-        d("baud", 115200, ParameterDescriptor(description="serial baud rate", integer_range=_int_range(1200, 2000000)))
+        # The serial settings are hardware.yaml's (section serial:, the same names) unless set here.
+        d("baudrate", 0, ParameterDescriptor(description="serial baud rate; 0 uses the hardware file's",
+                                             integer_range=_int_range(0, 2000000)))
         d("hardware_file", "", ParameterDescriptor(description="hardware YAML; '' for config/hardware.yaml"))
         d("calibration_file", "", ParameterDescriptor(
             description="calibration YAML; '' for the one hardware_file names"))
-        d("link_timeout", 0.25, ParameterDescriptor(description="s an attempt waits for its ACK",
-                                                    floating_point_range=_float_range(0.005, 5.0)))
-        d("retries", 3, ParameterDescriptor(description="retransmissions per request", integer_range=_int_range(0, 10)))
-        d("heartbeat_period", 0.08, ParameterDescriptor(description="s between host heartbeats",
-                                                        floating_point_range=_float_range(0.01, 5.0)))
+        d("timeout_s", 0.0, ParameterDescriptor(
+            description="s an attempt waits for its ACK; 0 uses the hardware file's",
+            floating_point_range=_float_range(0.0, 5.0)))
+        d("retries", -1, ParameterDescriptor(description="retransmissions per request; -1 uses the hardware file's",
+                                             integer_range=_int_range(-1, 10)))
+        d("heartbeat_interval_s", 0.0, ParameterDescriptor(
+            description="s between host heartbeats; 0 uses the hardware file's",
+            floating_point_range=_float_range(0.0, 5.0)))
         d("heartbeat_timeout_ms", 0, ParameterDescriptor(
             description="firmware watchdog, ms: no valid frame this long vents everything; 0 uses the hardware "
                         "file's, otherwise the smaller of the two", integer_range=_int_range(0, 10000)))
@@ -183,6 +190,7 @@ class ValveDriverNode(LifecycleNode):
                              "read at configure; deactivate and clean up the driver first, then configure again")
         self._lock = threading.RLock()
         self._client: ValveArrayClient | None = None
+        self._heartbeat_interval_s = SerialParams().heartbeat_interval_s  # set again by on_configure
         # A client configure has said HELLO on but not yet handed over: on_error vents and closes it.
         self._opening: ValveArrayClient | None = None
         self._sensor: SensorParams | None = None
@@ -255,16 +263,18 @@ class ValveDriverNode(LifecycleNode):
             supply_override = self.get_parameter("supply_pressure").value
             if supply_override > 0:
                 calibration = dataclasses.replace(calibration, supply_pressure=supply_override)
-            heartbeat_period = self.get_parameter("heartbeat_period").value
-            if heartbeat_period * 1000.0 > limits.heartbeat_ms / 3.0:
-                raise InputError(f"heartbeat_period: {heartbeat_period} s is more than a third of the device's "
-                                 f"heartbeat_ms {limits.heartbeat_ms}: one late beat would vent every chamber")
+            serial = serial_settings(hardware.serial, self.get_parameter("baudrate").value,
+                                     self.get_parameter("timeout_s").value, self.get_parameter("retries").value,
+                                     self.get_parameter("heartbeat_interval_s").value)
+            if serial.heartbeat_interval_s * 1000.0 > limits.heartbeat_ms / 3.0:
+                raise InputError(f"heartbeat_interval_s: {serial.heartbeat_interval_s} s is more than a third of the "
+                                 f"device's heartbeat_ms {limits.heartbeat_ms}: one late beat would vent every chamber")
+            self._heartbeat_interval_s = serial.heartbeat_interval_s
             curves_file = self.get_parameter("volume_curves").value
             # Read before the port opens: a bad file is then a plain FAILURE with nothing left open.
             curves = load_volume_curves(curves_file, with_names=True) if curves_file else None
-            transport = open_transport(self.get_parameter("port").value, self.get_parameter("baud").value,
-                                       self.get_parameter("link_timeout").value, self.get_parameter("retries").value,
-                                       hardware.serial)
+            transport = open_transport(self.get_parameter("port").value, serial.baudrate, serial.timeout_s,
+                                       serial.retries, serial)
             client = ValveArrayClient(transport, limits=limits)
             client.on_handshake = lambda _info: self._on_rehandshake(client)
             started = time.monotonic()
@@ -326,7 +336,7 @@ class ValveDriverNode(LifecycleNode):
         with self._lock:
             self._active = True
             self._estopped = False
-        self._heartbeat_timer = self.create_timer(self.get_parameter("heartbeat_period").value, self._heartbeat,
+        self._heartbeat_timer = self.create_timer(self._heartbeat_interval_s, self._heartbeat,
                                                   callback_group=self._group)
         return super().on_activate(state)
 

@@ -53,7 +53,9 @@ def _write(tmp_path, mutate):
     # 0.09 s is more than a third of the 250 ms watchdog: one late beat would vent.
     (lambda d: d["serial"].update(heartbeat_interval_s=0.09),
      r"heartbeat_interval_s 0.09 s must be > 0 and at most a third"),
-    (lambda d: d["serial"].update(heartbeat_interval_s=0.0), r"heartbeat_interval_s 0.0 s must be > 0"),
+    (lambda d: d["serial"].update(heartbeat_interval_s=0.0),
+     r"hardware.yaml: serial.heartbeat_interval_s: must be > 0"),
+    (lambda d: d["serial"].update(timeout_s=-1.0), r"hardware.yaml: serial.timeout_s: must be > 0"),
     (lambda d: d["limits"].update(heartbeat_ms=200), r"a third of limits.heartbeat_ms 200"),
 ])
 def test_bad_hardware_yaml(tmp_path, mutate, match):

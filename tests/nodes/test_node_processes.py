@@ -10,7 +10,7 @@ EXPECTED_PARAMETERS = {
     "design_node": {"bundle_path"},
     "simulation_node": {"bundle_path"},
     "pose_sequencer_node": {"sequence_file", "autostart", "tick_period"},
-    "valve_driver_node": {"port", "baud"},
+    "valve_driver_node": {"port", "baudrate"},
 }
 
 
@@ -26,7 +26,7 @@ def test_node_starts_declares_parameters_and_stops_on_sigint(ros, executable):
     assert "Traceback" not in ros.log_of(proc)
 
 
-@pytest.mark.parametrize("parameter, message", [("baud:=10", "out of range"), ("link_timeout:=1", "expecting type")])
+@pytest.mark.parametrize("parameter, message", [("baudrate:=-5", "out of range"), ("timeout_s:=1", "expecting type")])
 def test_bad_parameter_is_one_line_exit_2(ros, parameter, message):
     proc = ros.start("valve_driver_node", "--ros-args", "-p", parameter)
     assert proc.wait(30) == 2

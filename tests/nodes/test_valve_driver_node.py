@@ -152,13 +152,13 @@ def test_bad_port_fails_configure_with_one_line(ros):
     assert "/dev/does-not-exist" in log
 
 
-def test_a_heartbeat_period_the_watchdog_would_trip_on_fails_configure(ros):
+def test_a_heartbeat_interval_the_watchdog_would_trip_on_fails_configure(ros):
     proc = ros.start("valve_driver_node", parameters={"port": "emulator://", "autostart": True,
-                                                      "heartbeat_timeout_ms": 200, "heartbeat_period": 0.1})
+                                                      "heartbeat_timeout_ms": 200, "heartbeat_interval_s": 0.1})
     assert proc.wait(20) == 2
     log = ros.log_of(proc)
     assert "Traceback" not in log
-    assert "heartbeat_period: 0.1 s is more than a third of the device's heartbeat_ms 200" in log
+    assert "heartbeat_interval_s: 0.1 s is more than a third of the device's heartbeat_ms 200" in log
 
 
 # The suite's fast subset of the soak. At 10,000 steps it failed two fresh-clone runs on a busy
@@ -486,7 +486,7 @@ def test_diagnostics_keep_arriving_in_every_state_and_say_estop(ros):
 def test_a_lost_link_is_an_error_on_diagnostics(ros, boards):
     board = boards()
     proc = ros.start("valve_driver_node", parameters={"port": board.path, "autostart": True, "status_period": 0.1,
-                                                      "link_timeout": 0.2, "retries": 1})
+                                                      "timeout_s": 0.2, "retries": 1})
     node = ros.node("link_test")
     statuses: list[DiagnosticStatus] = []
     diagnostics_of(node, statuses)
@@ -509,7 +509,7 @@ def test_a_vent_the_board_does_not_confirm_in_configure_reaches_on_error(ros, bo
     board = boards()
     board.drop[MessageType.VENT] = 2  # configure's VENT and its one retransmission are lost
     proc = ros.start("valve_driver_node", parameters={"port": board.path, "status_period": 0.1,
-                                                      "link_timeout": 0.5, "retries": 1})
+                                                      "timeout_s": 0.5, "retries": 1})
     node = ros.node("on_error_test")
     statuses: list[DiagnosticStatus] = []
     diagnostics_of(node, statuses)
