@@ -2,9 +2,12 @@
 
 Every threshold of the paper lives in ``config/design.yaml`` with the paper's value as the
 default. Each stage owns a frozen dataclass of its parameters (for example
-``pneu_ros.fem.FemParams``) whose field defaults equal the paper's values; this module only
-finds, reads and overrides the YAML, and builds those dataclasses strictly: an unknown key
-or a value of the wrong type is an :class:`~pneu_ros.errors.InputError` naming the key.
+``pneu_ros.fem.FemParams``) whose field defaults equal the file's (a test per section checks
+that they agree) and whose ``__post_init__`` checks the ranges. This module finds, reads and
+overrides the YAML, and builds those dataclasses strictly, always through
+:func:`build_params`: an unknown key or a value of the wrong type is an
+:class:`~pneu_ros.errors.InputError` naming the key. :func:`design_config` builds the whole
+design file into one tree, :class:`DesignConfig`.
 """
 
 from __future__ import annotations
@@ -22,6 +25,13 @@ from .errors import InputError
 
 if TYPE_CHECKING:
     from _typeshed import DataclassInstance
+
+    from .design.chambers import ChamberParams
+    from .design.frame import FrameParams
+    from .fabricate.pipeline import FabricateParams
+    from .fem.params import FemParams
+    from .mesh.remesh import WorkingSurfaceParams
+    from .optimize.params import OptimizeParams
 
 T = TypeVar("T", bound="DataclassInstance")
 
@@ -288,3 +298,42 @@ def check_ranges(params: object, section: str, *, positive: Sequence[str] = (),
                 raise InputError(f"{section}.{name}: must be {rule}, got {value}")
             if not math.isfinite(value):
                 raise InputError(f"{section}.{name}: must be finite, got {value}")
+
+
+@dataclasses.dataclass(frozen=True)
+class DesignConfig:
+    """``config/design.yaml`` as one typed, validated tree: a frozen dataclass per section."""
+
+    fem: FemParams
+    surface: WorkingSurfaceParams
+    chambers: ChamberParams
+    frame: FrameParams
+    optimize: OptimizeParams
+    fabricate: FabricateParams
+
+
+def design_config(config: Mapping[str, Any] | None = None) -> DesignConfig:
+    """Build every section of a design configuration (default: :func:`load_design_config`).
+
+    A section left out takes its dataclass's defaults. Call it before any work, so that an
+    unknown section or key, a wrong type or a value out of range is refused at once.
+
+    Raises:
+        InputError: naming ``section.key`` (or the unknown section).
+    """
+    from .design.chambers import ChamberParams
+    from .design.frame import FrameParams
+    from .fabricate.pipeline import FabricateParams
+    from .fem.params import FemParams
+    from .mesh.remesh import WorkingSurfaceParams
+    from .optimize.params import OptimizeParams
+
+    config = load_design_config() if config is None else config
+    sections = {"fem": FemParams, "surface": WorkingSurfaceParams, "chambers": ChamberParams, "frame": FrameParams,
+                "optimize": OptimizeParams, "fabricate": FabricateParams}
+    unknown = sorted(set(config) - set(sections))
+    if unknown:
+        raise InputError(f"design configuration: unknown section(s) {', '.join(unknown)}; "
+                         f"known: {', '.join(sections)}")
+    built: dict[str, Any] = {name: build_params(cls, config.get(name), name) for name, cls in sections.items()}
+    return DesignConfig(**built)

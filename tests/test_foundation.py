@@ -69,6 +69,23 @@ def test_build_params_is_strict():
         build_params(_Params, {"flag": 1}, "frame")
 
 
+def test_design_config_is_one_typed_tree_whose_file_equals_the_defaults():
+    from pneu_ros.config import design_config, load_design_config
+
+    tree = design_config()
+    for field in dataclasses.fields(tree):
+        section = getattr(tree, field.name)
+        expected = type(section)()
+        if field.name == "optimize":  # the file bounds pressures by the rig's supply; the library does not
+            expected = dataclasses.replace(expected, max_pressure=section.max_pressure)
+        assert section == expected, field.name
+    assert design_config({}) == dataclasses.replace(tree, optimize=type(tree.optimize)())
+    with pytest.raises(InputError, match="unknown section.s. optimise; known: fem, surface"):
+        design_config({**load_design_config(), "optimise": {}})
+    with pytest.raises(InputError, match="chambers.wall_thickness: must be > 0"):
+        design_config({"chambers": {"wall_thickness": 0.0}})
+
+
 @pytest.mark.parametrize("field, value, rule", [("length", 0.0, "> 0"), ("length", float("nan"), "> 0"),
                                                ("count", 0, ">= 1"), ("margin", -1e-9, ">= 0")])
 def test_check_ranges_names_the_field(field, value, rule):

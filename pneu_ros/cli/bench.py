@@ -80,7 +80,8 @@ def run(args: argparse.Namespace) -> int:
 
     from ..atomic import check_creatable
     from ..config import load_design_config
-    from ..design.pipeline import design_params, run_design_pipeline
+    from ..config import design_config
+    from ..design.pipeline import run_design_pipeline
     from ..design.scenes import make_scene
     from ..errors import InputError
 
@@ -90,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"bench: unknown row(s) {', '.join(unknown)}; choose from {', '.join(PAPER_TABLE1)}")
     # Refuse a bad file, override or value (in every row's configuration) before any row runs.
     for row in rows:
-        design_params(load_design_config(args.config, [*mesh_size(PAPER_TABLE1[row]["scene"], args.size)[2],
+        design_config(load_design_config(args.config, [*mesh_size(PAPER_TABLE1[row]["scene"], args.size)[2],
                                                        *args.overrides]))
     if args.output:
         check_creatable(args.output)

@@ -63,12 +63,11 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from ..atomic import check_creatable
-    from ..config import load_design_config
-    from ..design.pipeline import design_params, read_design_inputs, run_design_pipeline
+    from ..config import design_config, load_design_config
+    from ..design.pipeline import read_design_inputs, run_design_pipeline
     from ..design.scenes import SCENE_NAMES, make_scene
     from ..errors import InputError
     from ..fabricate import fabricate_bundle
-    from ..fabricate.bundle import fabricate_params
 
     if args.scene not in SCENE_NAMES:
         raise InputError(f"--scene: {args.scene!r} is not one of {', '.join(SCENE_NAMES)}")
@@ -77,8 +76,7 @@ def run(args: argparse.Namespace) -> int:
     if args.ros_domain is not None and not MIN_DOMAIN <= args.ros_domain <= MAX_DOMAIN:
         raise InputError(f"--ros-domain: must be in {MIN_DOMAIN}..{MAX_DOMAIN}, got {args.ros_domain}")
     config = load_design_config(overrides=args.overrides)
-    design_params(config)  # every stage's ranges, and fabrication's, before anything is written
-    fabricate_params(config)
+    design_config(config)  # every stage's ranges, and fabrication's, before anything is written
     check_creatable(args.output)
     out = Path(args.output).resolve()
     out.mkdir(parents=True, exist_ok=True)

@@ -41,14 +41,15 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from ..config import load_design_config
-    from ..design.pipeline import check_output_directory, design_params, read_design_inputs, run_design_pipeline
+    from ..config import design_config
+    from ..design.pipeline import check_output_directory, read_design_inputs, run_design_pipeline
     from ..errors import InputError
     from ..optimize.bundle import design_headlines
     from ..optimize.palette import load_palette
     from ..units import length_scale
 
     config = load_design_config(args.config, args.overrides)
-    design_params(config)  # every section's ranges, before any work
+    design_config(config)  # every section's ranges, before any work
     palette = load_palette(args.materials)
 
     def say(line: str) -> None:

@@ -190,13 +190,13 @@ def _volume(x: NDArray[np.float64], faces: NDArray[np.int64]) -> float:
 def run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     from ..atomic import check_creatable
-    from ..config import load_design_config
-    from ..fem import FemParams, elastic_model, solve_equilibrium
+    from ..config import design_config
+    from ..fem import elastic_model, solve_equilibrium
     from ..mesh import TetMesh, write_surface, write_tet_mesh
     from ..units import length_scale
 
     scale = length_scale(args.units)
-    params = FemParams.from_config(load_design_config().get("fem"))
+    params = design_config().fem
     if args.element is not None:
         params = dataclasses.replace(params, element=args.element)
     nu = params.poisson_ratio if args.poisson_ratio is None else args.poisson_ratio

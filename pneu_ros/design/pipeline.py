@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..atomic import atomic_directory, recover_before_reading, write_text_atomic
+from ..config import design_config
 from ..errors import InputError
 from ..progress import reporter
 
@@ -90,25 +91,6 @@ def check_output_directory(directory: str | os.PathLike[str]) -> None:
     if d.is_dir() and any(d.iterdir()) and not (d / PIPELINE_JSON).is_file():
         raise InputError(f"-o {d}: directory exists, is not empty and holds no {PIPELINE_JSON} "
                          f"(not a pneu design directory); choose another")
-
-
-def design_params(config: dict[str, Any]) -> tuple[Any, Any, Any, Any, Any]:
-    """The parameters of every stage from the design configuration: ``(FemParams, ChamberParams,
-    FrameParams, OptimizeParams, WorkingSurfaceParams)``. Call it first to refuse, before any work,
-    an unknown key, a wrong type or a value out of range (InputError naming ``section.key``)."""
-    from ..config import build_params
-    from ..fem.params import FemParams
-    from ..mesh.remesh import WorkingSurfaceParams
-    from ..optimize import OptimizeParams
-    from .chambers import ChamberParams
-    from .frame import FrameParams
-
-    return (FemParams.from_config(config.get("fem")), build_params(ChamberParams, config.get("chambers"), "chambers"),
-            build_params(FrameParams, config.get("frame"), "frame"), OptimizeParams.from_config(config.get("optimize")),
-            build_params(WorkingSurfaceParams, config.get("surface"), "surface"))
-
-
-Progress = Callable[[str, int, float, float], None]
 
 
 def target_names_from_paths(paths: Sequence[str | os.PathLike[str]]) -> list[str]:
@@ -169,6 +151,10 @@ def read_design_inputs(rest_path: str | os.PathLike[str], target_paths: Sequence
     return rest_v, rest_f, targets, names
 
 
+# progress(stage, iteration, objective, largest Hausdorff): see run_design_pipeline.
+Progress = Callable[[str, int, float, float], None]
+
+
 def run_design_pipeline(rest_vertices: NDArray[np.float64], faces: NDArray[np.int64],
                         targets: Sequence[NDArray[np.float64]], target_names: Sequence[str],
                         output: str | os.PathLike[str], config: dict[str, Any], *,
@@ -212,7 +198,9 @@ def run_design_pipeline(rest_vertices: NDArray[np.float64], faces: NDArray[np.in
     targets = tuple(np.asarray(t, dtype=np.float64) for t in targets)
     names = tuple(target_names)
     # Everything that can be refused for bad input is checked before DIR is touched.
-    fem_params, chamber_params, frame_params, optimize_params, surface_params = design_params(config)
+    params = design_config(config)
+    fem_params, chamber_params, frame_params = params.fem, params.chambers, params.frame
+    optimize_params, surface_params = params.optimize, params.surface
     palette = load_palette() if palette is None else palette
     validate_inputs(rest, faces, targets, target_names=names)
     check_output_directory(output)

@@ -107,19 +107,15 @@ def load_fabrication_input(directory: str | os.PathLike[str], need_targets: bool
 
 
 def fabricate_params(config: FabricateParams | Mapping[str, Any] | None) -> FabricateParams:
-    """Settings from a :class:`FabricateParams`, a design configuration (its ``fabricate``
-    section is used), a ``fabricate`` section alone, or None (``config/design.yaml``)."""
-    from ..config import build_params, load_design_config
+    """Settings from a :class:`FabricateParams`, a design configuration mapping (its
+    ``fabricate`` section), or None (``config/design.yaml``): :func:`pneu_ros.config.design_config`."""
+    from ..config import design_config
 
     if isinstance(config, FabricateParams):
         return config
-    if config is None:
-        config = load_design_config()
-    if not isinstance(config, Mapping):
+    if config is not None and not isinstance(config, Mapping):
         raise InputError(f"fabricate config: expected FabricateParams or a mapping, got {type(config).__name__}")
-    section = config.get("fabricate", {}) if "fabricate" in config else config
-    return build_params(FabricateParams, section, "fabricate")
-
+    return design_config(config).fabricate
 
 def bundle_shape_solver(bundle: Any, design: FabricationInput) -> ShapeSolver:
     """Simulate a modulus field on the bundle's set-up at each target's pressures (every vertex, m)."""
@@ -153,7 +149,7 @@ def fabricate_bundle(bundle_dir: str | os.PathLike[str], output_dir: str | os.Pa
         bundle_dir: the design bundle directory.
         output_dir: where to write (default ``bundle_dir/fabrication``).
         config: :class:`FabricateParams`, a design configuration mapping (section
-            ``fabricate``), that section alone, or None for ``config/design.yaml``.
+            ``fabricate``), or None for ``config/design.yaml``.
         progress: called with each step's name as it starts.
         palette: a :class:`Palette` or a palette YAML (default ``config/materials.yaml``).
         ports: ``{chamber index or name: (3,) m}`` channel exit points (default: automatic).

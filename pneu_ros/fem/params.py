@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
-from typing import Any
 
 from ..config import check_ranges
 from ..errors import InputError
@@ -86,10 +84,3 @@ class FemParams:
             raise InputError(f"fem.backtrack: must lie in (0, 1), got {self.backtrack}")
         if not self.shift_growth > 1 or not self.shift_initial > 0:
             raise InputError("fem.shift_growth must be > 1 and fem.shift_initial > 0")
-
-    @classmethod
-    def from_config(cls, section: Mapping[str, Any] | None) -> FemParams:
-        """Build from the ``fem:`` mapping of ``design.yaml`` (unknown keys refused)."""
-        from ..config import build_params
-
-        return build_params(cls, section, "fem")

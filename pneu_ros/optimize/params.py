@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
-from typing import Any
 
 from ..config import check_ranges
 from ..errors import InputError
@@ -122,10 +120,3 @@ class OptimizeParams:
                                "max_logit_step", "damping_floor", "max_pressure_step", "logit_bound",
                                "trial_newton_tolerance", "safety_factor"),
                      non_negative=("alpha", "probe_pressure", "max_pressure"))
-
-    @classmethod
-    def from_config(cls, section: Mapping[str, Any] | None) -> OptimizeParams:
-        """Build from the ``optimize:`` mapping of ``design.yaml`` (unknown keys refused)."""
-        from ..config import build_params
-
-        return build_params(cls, section, "optimize")

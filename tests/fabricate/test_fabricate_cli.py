@@ -120,7 +120,9 @@ def test_fabricate_bundle_python_api(bundle_dir, tmp_path):
     line = result.summary_line()
     assert "\n" not in line and f"{len(result.parts)} material part(s)" in line
     assert f"{result.hausdorff_quantized[0]:.2e}" in line and f"all {len(result.checks)} pass" in line
-    with pytest.raises(InputError, match="fabricate.radius|unknown key"):
+    with pytest.raises(InputError, match="config section 'fabricate': unknown key.s. radius"):
+        fabricate_bundle(bundle_dir, tmp_path / "bad", {"fabricate": {"radius": 1.0}})
+    with pytest.raises(InputError, match="unknown section.s. radius"):
         fabricate_bundle(bundle_dir, tmp_path / "bad", {"radius": 1.0})
     with pytest.raises(InputError, match="'nozzle' is not a chamber index"):
         fabricate_bundle(bundle_dir, tmp_path / "bad", FabricateParams(simulate=False), ports={"nozzle": (0, 0, 0)})

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from radial_sphere import inflate_sphere
 
-from pneu_ros.config import load_design_config
+from pneu_ros.config import build_params, load_design_config
 from pneu_ros.errors import InputError
 from pneu_ros.fem import (ElasticModel, EquilibriumSolver, FemParams, chamber_volume, lame_parameters,
                           solve_equilibrium)
@@ -155,11 +155,11 @@ def test_errors(hollow_ball: tuple[TetMesh, np.ndarray]) -> None:
 
 
 def test_config_section_equals_the_dataclass_defaults() -> None:
-    assert FemParams.from_config(load_design_config()["fem"]) == FemParams()
+    assert build_params(FemParams, load_design_config()["fem"], "fem") == FemParams()
     with pytest.raises(InputError, match="fem"):
-        FemParams.from_config({"newton_tolerance": "small"})
+        build_params(FemParams, {"newton_tolerance": "small"}, "fem")
     with pytest.raises(InputError, match="unknown"):
-        FemParams.from_config({"tolerance": 1e-3})
+        build_params(FemParams, {"tolerance": 1e-3}, "fem")
     with pytest.raises(InputError, match="pd_strategy"):
         FemParams(pd_strategy="magic")
     with pytest.raises(InputError, match="lame"):

@@ -3,14 +3,14 @@ import dataclasses
 import pytest
 
 from pneu_ros.actuate.hardware import load_calibration
-from pneu_ros.config import load_design_config, supply_pressure
+from pneu_ros.config import build_params, load_design_config, supply_pressure
 from pneu_ros.errors import InputError
 from pneu_ros.optimize import OptimizeParams
 
 
 def test_yaml_section_equals_dataclass_defaults_but_bounds_pressure_by_the_supply() -> None:
     # The library's default is the paper's (no bound); design.yaml's "supply" is the rig's supply.
-    from_yaml = OptimizeParams.from_config(load_design_config()["optimize"])
+    from_yaml = build_params(OptimizeParams, load_design_config()["optimize"], "optimize")
     assert from_yaml == dataclasses.replace(OptimizeParams(), max_pressure=supply_pressure())
     assert supply_pressure() == load_calibration().supply_pressure == 200e3
 
@@ -42,9 +42,9 @@ def test_paper_values_are_the_defaults() -> None:
 ])
 def test_bad_values_are_refused(key: str, value: object, message: str) -> None:
     with pytest.raises(InputError, match=message):
-        OptimizeParams.from_config({key: value})
+        build_params(OptimizeParams, {key: value}, "optimize")
 
 
 def test_unknown_key_is_refused() -> None:
     with pytest.raises(InputError, match="unknown key"):
-        OptimizeParams.from_config({"beta0": 0.5})
+        build_params(OptimizeParams, {"beta0": 0.5}, "optimize")
