@@ -5,7 +5,7 @@ quality switches fail on a manifold3d union of hundreds of struts (sliver triang
 struts meet; see ``notes/geometry-and-solvers.md``), and the strut/node junctions of the
 paper's construction produce triangles 0.1 mm wide for ``l_e = 6 mm``, ``r = 1 mm``. So the
 frame is meshed as a *layer*: the two offset surfaces of each chamber at ``offset -+ r/2``
-(true distance offsets, remeshed; see :func:`._frame_geometry.frame_layer`) are given to
+(true distance offsets, remeshed; see :func:`pneu_ros.design.frame.geometry.frame_layer`) are given to
 TetGen as region surfaces and meshed with quality. A tet of the layer belongs to
 
 * the strut of quad edge ``e`` when its centroid is within ``r/2`` of edge ``e``'s line
@@ -39,8 +39,8 @@ from scipy.spatial import ConvexHull, cKDTree
 from ..errors import InputError
 from ..mesh import TET_FACES, TetMesh
 from ..mesh.labels import ChamberLabel, TetKind
-from ._frame_geometry import locate_points
-from .frame import FrameParams, FrameStructure
+from .frame.geometry import locate_points
+from .frame.structure import FrameParams, FrameStructure
 
 KIND_SOFT = TetKind.SOFT
 KIND_RIGID = TetKind.RIGID
@@ -404,8 +404,8 @@ def write_frame_outputs(directory: str | Path, layout: Any, frame: FrameStructur
     :func:`run_frame_stage`); each file is written atomically.
     """
     from ..atomic import write_text_atomic
-    from ._frame_plot import plot_frame
-    from .frame import frame_summary
+    from .frame.plot import plot_frame
+    from .frame.structure import frame_summary
 
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
@@ -422,7 +422,7 @@ def run_frame_stage(layout: Any, params: FrameParams, directory: str | Path | No
                     picture: bool = True) -> tuple[FrameStructure, DesignMesh]:
     """Frame + design mesh for a chamber layout; with ``directory``, write all outputs atomically."""
     from ..atomic import atomic_directory
-    from .frame import build_frame_from_layout
+    from .frame.structure import build_frame_from_layout
 
     frame = build_frame_from_layout(layout, params)
     design = build_design_mesh(layout, frame, params)

@@ -11,16 +11,16 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from pneu_ros.config import build_params, load_design_config
-from pneu_ros.design._chamber_clusters import (cluster_volume_changes, descriptor_components,
+from pneu_ros.design.chambers.clusters import (cluster_volume_changes, descriptor_components,
                                                merge_small_clusters, volume_descriptors)
 from pneu_ros.design.chambers import (ChamberParams, anchored_vertices, boundary_facet_owners,
                                       chamber_clusters, check_strain_directions, validate_inputs,
                                       violated_facets)
-from pneu_ros.design.rigid import (adjacency_matrix, greedy_clusters, rigid_cluster_mask, rigid_patches,
+from pneu_ros.design.chambers.rigid import (adjacency_matrix, greedy_clusters, rigid_cluster_mask, rigid_patches,
                                    tet_adjacency, triangle_adjacency)
 from pneu_ros.design.scenes import make_scene
 from pneu_ros.mesh import tet_deformation_gradients
-from pneu_ros.design.surfaces import (SurfaceParams, contour_chambers, rasterize_labels, refine_thickness,
+from pneu_ros.design.chambers.surfaces import (SurfaceParams, contour_chambers, rasterize_labels, refine_thickness,
                                       wall_clearance)
 from pneu_ros.errors import InputError, RefusedError
 from pneu_ros.mesh import check_no_self_intersection, tetrahedralize, validate_surface

@@ -9,7 +9,7 @@ import pytest
 from design_helpers import layout_of
 from scipy.spatial import cKDTree
 
-from pneu_ros.design._frame_geometry import locate_points, surface_distance
+from pneu_ros.design.frame.geometry import locate_points, surface_distance
 from pneu_ros.design.chambers import build_chamber_layout
 from pneu_ros.design.design_mesh import (KIND_FRAME, KIND_RIGID, KIND_SOFT, DesignMesh, build_design_mesh,
                                          tet_quality)

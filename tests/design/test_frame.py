@@ -8,8 +8,8 @@ import pytest
 from pneu_ros.config import build_params, load_design_config
 from synthetic_layout import capsule_surface, make_synthetic_layout
 
-from pneu_ros.design._frame_field import smooth_principal_field
-from pneu_ros.design._frame_geometry import inside_surface, remesh_uniform, surface_distance
+from pneu_ros.design.frame.field import smooth_principal_field
+from pneu_ros.design.frame.geometry import inside_surface, remesh_uniform, surface_distance
 from pneu_ros.design.frame import FrameParams, build_frame, build_frame_from_layout
 from pneu_ros.errors import InputError
 from pneu_ros.mesh.surface_strain import face_frames, tangent_principal_strain
@@ -197,7 +197,7 @@ def test_a_crossing_layer_is_remeshed_finer_before_it_is_refused(monkeypatch) ->
     """The frame layer of a chamber is retried with shorter triangles when TetGen finds a crossing
     (the coarse heart's chamber 0 needed it), and refused in one line only when every try fails."""
     import pneu_ros.mesh as mesh_module
-    from pneu_ros.design import frame as frame_module
+    from pneu_ros.design.frame import structure as frame_module
     from pneu_ros.errors import RefusedError
     from pneu_ros.mesh.primitives import sphere_surface
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pneu_ros.design._frame_quads import QuadLayout, split_long_edges
+from pneu_ros.design.frame.quads import QuadLayout, split_long_edges
 from pneu_ros.design.chambers import ChamberParams, build_chamber_layout
 from pneu_ros.design.frame import FrameParams, build_frame_from_layout
 from pneu_ros.design.scenes import make_scene

@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage, sparse
 
-from ..errors import RefusedError
+from ...errors import RefusedError
 
 Surface = tuple[NDArray[np.float64], NDArray[np.int64]]
 
@@ -198,8 +198,8 @@ def _decimate_checked(dense: Surface, reduction: float, params: SurfaceParams, n
     no self-intersection (the surfaces must be usable as holes)."""
     import fast_simplification
 
-    from ..errors import InputError
-    from ..mesh.validate import check_no_self_intersection, signed_volume, validate_surface
+    from ...errors import InputError
+    from ...mesh.validate import check_no_self_intersection, signed_volume, validate_surface
 
     while True:
         if reduction > 0.02:

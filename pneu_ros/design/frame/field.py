@@ -23,8 +23,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ..errors import InputError
-from ..mesh.surface_strain import face_frames
+from ...errors import InputError
+from ...mesh.surface_strain import face_frames
 
 
 @dataclass(frozen=True)

@@ -4,9 +4,9 @@ Pipeline per chamber surface:
 
 1. Principal Green strain directions per triangle, from the target whose (area-weighted)
    largest tangent eigenvalue on this chamber is largest, smoothed as a cross field where the
-   strain is nearly isotropic (:mod:`._frame_field`).
+   strain is nearly isotropic (:mod:`pneu_ros.design.frame.field`).
 2. A field-aligned quad layout with edge length ``l_e`` from two stripe patterns
-   (:mod:`._frame_quads`): lines along the major direction and lines along the minor one.
+   (:mod:`pneu_ros.design.frame.quads`): lines along the major direction and lines along the minor one.
    Edges spanning a T-junction (a crossing line ended) are split into in-band pieces, and
    where a chamber's frame edges still miss the targets the stripe spacing is fitted to the
    chamber (:func:`select_quad_layout`).
@@ -38,12 +38,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..config import check_ranges
-from ..errors import InputError
-from ..mesh.labels import ChamberLabel
-from ._frame_field import SurfaceField, smooth_principal_field
-from ._frame_geometry import frame_layer, smoothed_vertex_normals
-from ._frame_quads import QuadLayout, extract_quad_layout, split_long_edges
+from ...config import check_ranges
+from ...errors import InputError
+from ...mesh.labels import ChamberLabel
+from .field import SurfaceField, smooth_principal_field
+from .geometry import frame_layer, smoothed_vertex_normals
+from .quads import QuadLayout, extract_quad_layout, split_long_edges
 
 
 @dataclass(frozen=True)
@@ -189,8 +189,8 @@ class FrameStructure:
 
     def write_obj(self, path: str | Path, units: str = "mm") -> None:
         """Write the united frame surface as OBJ with one ``g group_<id>`` block per solid."""
-        from ..atomic import write_text_atomic
-        from ..units import length_scale
+        from ...atomic import write_text_atomic
+        from ...units import length_scale
 
         scale = length_scale(units)
         lines = [f"# pneu_ros frame structure, units {units}; groups are material variables"]
@@ -224,8 +224,8 @@ def chamber_layer(vertices: np.ndarray, faces: np.ndarray, params: FrameParams, 
     Raises:
         RefusedError: TetGen's exact check finds the three surfaces intersecting.
     """
-    from ..errors import RefusedError
-    from ..mesh import check_no_self_intersection
+    from ...errors import RefusedError
+    from ...mesh import check_no_self_intersection
 
     # Triangles no longer than twice the thinner of the layer and its gap to the chamber: longer
     # chords of one surface cut through the next (measured: r = 2 mm, gap 0.5 mm, 2 mm edges).
@@ -466,7 +466,7 @@ def _remesh_with_data(vertices: np.ndarray, faces: np.ndarray, major: np.ndarray
     """Remesh a chamber surface and carry the per-face strain data over by nearest face."""
     import igl
 
-    from ._frame_geometry import remesh_uniform
+    from .geometry import remesh_uniform
 
     new_v, new_f, deviation = remesh_uniform(vertices, faces, edge_length)
     _, nearest, _ = igl.point_mesh_squared_distance(new_v[new_f].mean(axis=1), vertices, faces)

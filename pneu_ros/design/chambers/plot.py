@@ -7,12 +7,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..mesh.labels import ChamberLabel
+from ...mesh.labels import ChamberLabel
 
 if TYPE_CHECKING:
     from mpl_toolkits.mplot3d import Axes3D
 
-    from .chambers import ChamberLayout
+    from .layout import ChamberLayout
 
 CHAMBER_COLOURS = ("#d62728", "#1f77b4", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf")
 
@@ -40,7 +40,7 @@ def plot_layout(layout: ChamberLayout, path: str | os.PathLike[str], max_points:
     import matplotlib.pyplot as plt
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    from ..atomic import atomic_path
+    from ...atomic import atomic_path
 
     mm = 1e3
     mesh = layout.tet_mesh

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import sparse
 
-from ..mesh.tetmesh import TET_FACES
+from ...mesh.tetmesh import TET_FACES
 
 
 def tet_adjacency(tets: NDArray[np.int64]) -> NDArray[np.int64]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..errors import InputError
+from ...errors import InputError
 
 
 def barycentric_in_tets(vertices: np.ndarray, tets: np.ndarray, tet_ids: np.ndarray, points: np.ndarray) -> np.ndarray:

@@ -27,10 +27,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import InputError, RefusedError
-from ..mesh.labels import ChamberLabel
-from ..mesh.tetmesh import TET_FACES, TetMesh
-from ._chamber_strain import chamber_strain_field, violated_facets
+from ...errors import InputError, RefusedError
+from ...mesh.labels import ChamberLabel
+from ...mesh.tetmesh import TET_FACES, TetMesh
+from .strain import chamber_strain_field, violated_facets
 
 if TYPE_CHECKING:
     from .surfaces import SurfaceParams
@@ -55,7 +55,7 @@ class ChamberParams:
         descriptor_margin: a descriptor entry is 1 only when the tet's relative volume gain
             at that target exceeds this and beats every other target's by this (not in the
             paper, which takes the plain maximum; see
-            :func:`~pneu_ros.design._chamber_clusters.volume_descriptors`).
+            :func:`~pneu_ros.design.chambers.clusters.volume_descriptors`).
         max_strain_angle_deg: facets whose principal strain directions differ by more are
             violated (20).
         max_violated_share: refuse above this share of violated surface area (0.2).
@@ -78,7 +78,7 @@ class ChamberParams:
             changes need far less than the FEM core's default accuracy).
         max_tet_volume: TetGen volume bound, m^3 (0: none).
         grid_spacing, smoothing_sigma, thickness_margin, target_edge_length: chamber surface
-            reconstruction, m (see :mod:`pneu_ros.design.surfaces`).
+            reconstruction, m (see :mod:`pneu_ros.design.chambers.surfaces`).
         max_decimation: largest share of the contour's triangles removed by decimation.
         relaxation_iterations, taubin_iterations: tangential relaxation and Taubin smoothing.
         max_refinement_iterations: Laplacian thickness refinement rounds.
@@ -86,7 +86,7 @@ class ChamberParams:
             (not in the paper; see :func:`_merge_touching_chambers`).
         rigid_patch_area: m²; a connected patch of boundary facets that are each rigid in
             every target is always-rigid once it is this large (not in the paper; see
-            :func:`pneu_ros.design.rigid.rigid_patches`). 0: the paper's clusters only.
+            :func:`pneu_ros.design.chambers.rigid.rigid_patches`). 0: the paper's clusters only.
         seed: random seed of the region growing.
     """
 
@@ -118,7 +118,7 @@ class ChamberParams:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        from ..config import check_ranges
+        from ...config import check_ranges
 
         check_ranges(self, "chambers",
                      positive=("wall_thickness", "softest_youngs_modulus", "fem_tolerance", "grid_spacing",
@@ -219,9 +219,9 @@ class ChamberLayout:
         with cell data F, volume_change (m^3), relative_volume_change and label),
         ``layout.npz`` (everything, SI, for :meth:`load`) and ``chambers.png``.
         """
-        from ..atomic import atomic_path, write_text_atomic
-        from ..mesh import write_surface, write_tet_mesh
-        from ..mesh.tetmesh import tet_deformation_gradients
+        from ...atomic import atomic_path, write_text_atomic
+        from ...mesh import write_surface, write_tet_mesh
+        from ...mesh.tetmesh import tet_deformation_gradients
 
         out = Path(directory)
         out.mkdir(parents=True, exist_ok=True)
@@ -260,7 +260,7 @@ class ChamberLayout:
         summary = self.summary()
         write_text_atomic(out / "chambers.json", json.dumps(summary, indent=2) + "\n")
         if picture:
-            from ._chamber_plot import plot_layout
+            from .plot import plot_layout
 
             plot_layout(self, out / "chambers.png")
 
@@ -302,13 +302,13 @@ def _safe(name: str) -> str:
 
 
 def _tet_volumes(x: NDArray[np.float64], tets: NDArray[np.int64]) -> NDArray[np.float64]:
-    from ..mesh.tetmesh import signed_tet_volumes
+    from ...mesh.tetmesh import signed_tet_volumes
 
     return signed_tet_volumes(x, tets)
 
 
 def _surface_volume(vertices: NDArray[np.float64], faces: NDArray[np.int64]) -> float:
-    from ..mesh.validate import signed_volume
+    from ...mesh.validate import signed_volume
 
     return signed_volume(vertices, faces)
 
@@ -329,7 +329,7 @@ def validate_inputs(rest_vertices: NDArray[np.float64], faces: NDArray[np.int64]
             oriented, free of degenerate faces, or finite, or that intersects itself (naming
             where).
     """
-    from ..mesh.validate import check_no_self_intersection, validate_surface
+    from ...mesh.validate import check_no_self_intersection, validate_surface
 
     names = list(target_names) if target_names is not None else [f"target {k}" for k in range(len(targets))]
     if len(targets) < 1:
@@ -417,8 +417,8 @@ def always_rigid_tets(rest: NDArray[np.float64], deformed: tuple[NDArray[np.floa
                       surface_rest: NDArray[np.float64], surface_targets: tuple[NDArray[np.float64], ...],
                       faces: NDArray[np.int64], params: ChamberParams) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
     """Always-rigid tets ``(m,)`` and always-rigid boundary facets ``(f,)`` (paper Sec. 4.2)."""
-    from ..mesh.tetmesh import tet_deformation_gradients
-    from ..mesh.surface_strain import triangle_deformation_gradients
+    from ...mesh.tetmesh import tet_deformation_gradients
+    from ...mesh.surface_strain import triangle_deformation_gradients
     from .rigid import (adjacency_matrix, greedy_clusters, rigid_cluster_mask, rigid_patches, tet_adjacency,
                         triangle_adjacency)
 
@@ -460,7 +460,7 @@ def chamber_clusters(rest_volumes: NDArray[np.float64], volume_changes: NDArray[
     Raises:
         RefusedError: no cluster gains volume for any target.
     """
-    from ._chamber_clusters import (cluster_volume_changes, descriptor_components, merge_small_clusters,
+    from .clusters import (cluster_volume_changes, descriptor_components, merge_small_clusters,
                                     volume_descriptors)
 
     active = ~always_rigid
@@ -582,7 +582,7 @@ def build_chamber_surfaces(tet_mesh: TetMesh, tet_label: NDArray[np.int64], oute
         RefusedError: no region can hold a chamber, walls that the refinement could not
             clear, or surfaces TetGen cannot mesh as holes.
     """
-    from ..mesh.validate import _concatenate, check_no_self_intersection, validate_surface
+    from ...mesh.validate import _concatenate, check_no_self_intersection, validate_surface
     from .surfaces import contour_chambers, rasterize_labels, refine_thickness
 
     sp = surface_params(params)
@@ -621,8 +621,8 @@ def split_unflipped_boundary_tets(mesh: TetMesh, n_boundary: int, targets: tuple
     flips. A flipped one stays whole: no centroid could untangle it (the children's signed
     volumes add up to the parent's), and the boundary-driven solve leaves it out, exactly, since
     its energy is constant (see :class:`~pneu_ros.fem.BoundaryDrivenSolver`)."""
-    from ..mesh.tetmesh import signed_tet_volumes
-    from ..mesh.tetrahedralize import split_tets_at_centroids
+    from ...mesh.tetmesh import signed_tet_volumes
+    from ...mesh.tetrahedralize import split_tets_at_centroids
 
     surface_only = np.all(mesh.tets < n_boundary, axis=1)
     flipped = np.zeros(mesh.n_tets, dtype=bool)
@@ -642,8 +642,8 @@ def deform_to_targets(tet_mesh: TetMesh, targets: tuple[NDArray[np.float64], ...
     The outer-surface vertices (the first n of the tet mesh) are placed at the target and the
     interior minimizes the elastic energy of the softest material.
     """
-    from ..errors import ConvergenceError
-    from ..fem import BoundaryDrivenSolver, ElasticModel, FemParams
+    from ...errors import ConvergenceError
+    from ...fem import BoundaryDrivenSolver, ElasticModel, FemParams
 
     fem_params = FemParams(newton_tolerance=params.fem_tolerance, poisson_ratio=params.poisson_ratio,
                            element=params.element)
@@ -692,7 +692,7 @@ def build_chamber_layout(rest_vertices: NDArray[np.float64], faces: NDArray[np.i
     """
     import time
 
-    from ..mesh import tetrahedralize
+    from ...mesh import tetrahedralize
     from .rigid import tet_adjacency
 
     clock = [time.perf_counter()]

@@ -28,7 +28,7 @@ def plot_frame(path: str | Path, frame: Any, outer_vertices: np.ndarray, outer_f
     import matplotlib.pyplot as plt
     from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
-    from ..atomic import atomic_path
+    from ...atomic import atomic_path
 
     mm = 1e3
     light = np.array([0.4, -0.5, 0.75])

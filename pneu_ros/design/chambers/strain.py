@@ -13,9 +13,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from ..mesh.surface_strain import face_frames, tangent_principal_strain, triangle_deformation_gradients
-from ..mesh.tetmesh import edge_matrices, tet_deformation_gradients
-from ._frame_geometry import locate_points
+from ...mesh.surface_strain import face_frames, tangent_principal_strain, triangle_deformation_gradients
+from ...mesh.tetmesh import edge_matrices, tet_deformation_gradients
+from ..frame.geometry import locate_points
 
 
 def violated_facets(rest: NDArray[np.float64], targets: tuple[NDArray[np.float64], ...], faces: NDArray[np.int64],
