@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from pneu_ros.actuate.calibration import fit_calibration, simulate_inflation_curve
+from pneu_ros.actuate.calibration import fit_calibration, model_inflation_curve
 from pneu_ros.actuate.client import ValveArrayClient
 from pneu_ros.actuate.model import (CalibrationParams, InflationModel, PressureObserver, integrate_pressure,
                                     synthetic_volume_curve)
@@ -99,7 +99,7 @@ def model_rows() -> list[tuple[str, str, str]]:
     rows = [("open-loop target error, 2..48 kPa from 0, 1 ms quantized", "<= 3 %", f"max {100 * worst:.2f} %")]
     true = CalibrationParams(sonic_conductance=3.2e-9, critical_pressure_ratio=0.35, dead_volume=4e-6,
                              supply_pressure=60e3, valve_dead_time=0.008)
-    curves = [simulate_inflation_curve(np.linspace(0, 0.5, 126), curve, true, noise_pa=100, seed=s) for s in range(3)]
+    curves = [model_inflation_curve(np.linspace(0, 0.5, 126), curve, true, noise_pa=100, seed=s) for s in range(3)]
     t = time.perf_counter()
     fit = fit_calibration(curves, curve).params
     rows.append(("calibration fit, 3 curves, 100 Pa noise", "-",

@@ -80,7 +80,7 @@ def write_inflation_csv(path: str | os.PathLike[str], curve: InflationCurve) -> 
     write_text_atomic(path, "\n".join(lines) + "\n")
 
 
-def simulate_inflation_curve(times: NDArray[np.float64], curve: VolumeCurve, params: CalibrationParams,
+def model_inflation_curve(times: NDArray[np.float64], curve: VolumeCurve, params: CalibrationParams,
                              noise_pa: float = 0.0, seed: int = 0) -> InflationCurve:
     """A synthetic recording (valve held open from t = 0) for tests and demos, with Gaussian noise."""
     p = integrate_pressure(0.0, "inflate", float(times[-1]) + 1.0, curve, params, t_eval=times)

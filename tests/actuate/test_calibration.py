@@ -8,7 +8,7 @@ import pytest
 from pneu_ros.actuate.calibration import (
     fit_calibration,
     read_inflation_csv,
-    simulate_inflation_curve,
+    model_inflation_curve,
     write_inflation_csv,
 )
 from pneu_ros.actuate.hardware import load_calibration, load_hardware_config
@@ -26,7 +26,7 @@ def _curves(tmp_path, n=3, noise=100.0):
     for seed in range(n):
         times = np.linspace(0.0, 0.5, 126)
         path = tmp_path / f"inflation_{seed}.csv"
-        write_inflation_csv(path, simulate_inflation_curve(times, curve, TRUE, noise_pa=noise, seed=seed))
+        write_inflation_csv(path, model_inflation_curve(times, curve, TRUE, noise_pa=noise, seed=seed))
         paths.append(path)
     return paths, curve
 

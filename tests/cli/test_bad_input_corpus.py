@@ -32,7 +32,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "fabricate"))
 from fabricate_synthetic import synthetic_design, write_synthetic_bundle
 
-from pneu_ros.actuate.calibration import simulate_inflation_curve, write_inflation_csv
+from pneu_ros.actuate.calibration import model_inflation_curve, write_inflation_csv
 from pneu_ros.cli.main import main
 from pneu_ros.config import MAX_INPUT_BYTES, MAX_MESH_BYTES
 
@@ -380,7 +380,7 @@ def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
     write_synthetic_bundle(root / "bundle", synthetic_design())
     (root / "sequence.yaml").write_text("steps: [{target: inflate}, {target: rest}]\n")
     (root / "unknown_target.yaml").write_text("steps: [{target: deflate}]\n")
-    curve = simulate_inflation_curve(np.linspace(0.0, 0.5, 40), load_hardware_config().chamber.curve(),
+    curve = model_inflation_curve(np.linspace(0.0, 0.5, 40), load_hardware_config().chamber.curve(),
                                      load_calibration())
     write_inflation_csv(root / "curve.csv", curve)
     (root / "a_file.txt").write_text("a file, not a directory\n")
