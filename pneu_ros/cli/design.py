@@ -40,8 +40,7 @@ def run(args: argparse.Namespace) -> int:
     import time
     from pathlib import Path
 
-    from ..config import load_design_config
-    from ..config import design_config
+    from ..config import design_config, load_design_config
     from ..design.pipeline import check_output_directory, read_design_inputs, run_design_pipeline
     from ..errors import InputError
     from ..optimize.bundle import design_headlines
