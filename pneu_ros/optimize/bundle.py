@@ -184,6 +184,13 @@ def design_headlines(content: dict[str, Any]) -> list[str]:
     lines = [f"supply: highest pressure {highest / 1e3:.1f} kPa gauge, "
              + (f"within the supply {bound / 1e3:.1f} kPa" if bound and highest <= bound * (1 + 1e-9) else
                 f"ABOVE the supply {bound / 1e3:.1f} kPa" if bound else "no supply bound (optimize.max_pressure 0)")]
+    if bound and pressures.size:
+        # A pressure on the bound is the supply holding the design back: say which targets.
+        names = list(content.get("target_names") or [f"target {j}" for j in range(len(pressures))])
+        limited = [names[j] for j, row in enumerate(np.atleast_2d(pressures)) if row.max() >= bound * (1 - 1e-3)]
+        if limited:
+            lines.append(f"supply: {', '.join(limited)} ask(s) for the whole supply; with more pressure the shape "
+                         "could come closer (a higher calibration supply_pressure, or optimize.max_pressure)")
     strength = content.get("strength")
     if strength:
         factor = strength.get("smallest_factor")

@@ -254,8 +254,10 @@ def test_cli_design_resumes_and_prints_a_summary(finished, scene_files, tmp_path
     assert "Hausdorff" in printed[0]
     # Then whether it fits the supply and the strength limits, and what the palette cost.
     assert printed[1].startswith("  supply: highest pressure") and "within the supply 200.0 kPa" in printed[1]
-    assert printed[2].startswith("  strength: smallest safety factor")
-    assert printed[3].startswith("  palette: continuous optimum") and len(printed) == 4
+    on_bound = max(max(row) for row in content["pressures"]) >= 200e3 * (1 - 1e-3)
+    assert printed[2].startswith("  supply: ") == on_bound
+    assert printed[2 + on_bound].startswith("  strength: smallest safety factor")
+    assert printed[3 + on_bound].startswith("  palette: continuous optimum") and len(printed) == 4 + on_bound
     record = json.loads((copy / PIPELINE_JSON).read_text())
     assert all(stage.get("resumed") for stage in record["stages"].values())
     data = json.loads((copy / "design.json").read_text())

@@ -135,3 +135,18 @@ def test_simulation_starts_from_the_known_state_nearest_in_pressure(bundle_dir, 
     assert solve_bundle_shapes(bundle, design)[2] and starts == ["equilibrium"]
     starts.clear()
     assert solve_bundle_shapes(bundle, 0.1 * design)[2] and starts == ["rest"]
+
+
+def test_headlines_name_the_targets_the_supply_holds_back() -> None:
+    from pneu_ros.optimize.bundle import design_headlines
+
+    content = {"pressures": [[200e3, 10e3], [50e3, 0.0]], "target_names": ["bend", "twist"],
+               "optimization": {"max_pressure": 200e3}}
+    lines = design_headlines(content)
+    assert lines[0] == "supply: highest pressure 200.0 kPa gauge, within the supply 200.0 kPa"
+    assert lines[1].startswith("supply: bend ask(s) for the whole supply") and "twist" not in lines[1]
+    content["pressures"] = [[150e3, 10e3], [50e3, 0.0]]
+    assert len(design_headlines(content)) == 1
+    content["optimization"] = {"max_pressure": 0.0}
+    assert design_headlines(content) == ["supply: highest pressure 150.0 kPa gauge, no supply bound "
+                                         "(optimize.max_pressure 0)"]
