@@ -105,6 +105,11 @@ class ClosedLoopParams:
     step_ms: int = 15
     timeout_s: float = 10.0
 
+    def __post_init__(self) -> None:
+        from ..config import check_ranges
+
+        check_ranges(self, "closed_loop", positive=("hysteresis_pa", "timeout_s"), at_least_one=("step_ms",))
+
 
 @dataclasses.dataclass(frozen=True)
 class ChamberVolumeParams:
@@ -114,6 +119,14 @@ class ChamberVolumeParams:
     inflated_volume: float = 45e-6
     half_pressure: float = 25e3
     max_pressure: float = 150e3
+
+    def __post_init__(self) -> None:
+        from ..config import check_ranges
+
+        check_ranges(self, "chamber", positive=("rest_volume", "inflated_volume", "half_pressure", "max_pressure"))
+        if not self.inflated_volume > self.rest_volume:
+            raise InputError(f"chamber.inflated_volume: must exceed rest_volume {self.rest_volume}, "
+                             f"got {self.inflated_volume}")
 
     def curve(self) -> VolumeCurve:
         return synthetic_volume_curve(self.rest_volume, self.inflated_volume, self.half_pressure, self.max_pressure)

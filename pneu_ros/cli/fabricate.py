@@ -71,13 +71,13 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from ..atomic import check_creatable
-    from ..config import load_design_config
     from ..errors import InputError
-    from ..fabricate.bundle import fabricate_bundle, fabricate_params
+    from ..config import design_config, load_design_config
+    from ..fabricate.bundle import fabricate_bundle
     from ..optimize.palette import load_palette
 
     # Every input is checked before any work: configuration, palette, ports, then the bundle.
-    params = fabricate_params(load_design_config(args.config, args.overrides))
+    params = design_config(load_design_config(args.config, args.overrides)).fabricate
     if args.output:
         check_creatable(args.output)
     if args.no_simulate:

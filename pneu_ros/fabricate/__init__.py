@@ -4,7 +4,7 @@ Entry points: :func:`fabricate` on explicit arrays (:class:`FabricationInput`),
 :func:`write_fabrication` to write the result, :func:`fabricate_bundle` for a design bundle.
 """
 
-from .bundle import fabricate_bundle, fabricate_params, load_fabrication_input
+from .bundle import fabricate_bundle, load_fabrication_input
 from .channels import Channel, ChannelParams, channel_connects, channel_is_open, route_channels
 from .output import write_fabrication
 from ..optimize.palette import Material, Palette, Quantization, load_palette, quantize_design
@@ -15,7 +15,7 @@ from .split import CutPlane, split_surface, suggest_cut_planes
 __all__ = [
     "Channel", "ChannelParams", "CutPlane", "FabricateParams", "FabricationInput", "FabricationResult", "Material",
     "Palette", "PartSurface", "Quantization", "channel_connects", "channel_is_open", "fabricate", "fabricate_bundle",
-    "fabricate_params", "fem_shape_solver", "load_fabrication_input", "load_palette",
+    "fem_shape_solver", "load_fabrication_input", "load_palette",
     "make_parts_manifold", "quantize_design", "route_channels", "split_surface", "suggest_cut_planes",
     "write_fabrication",
 ]

@@ -106,7 +106,7 @@ def load_fabrication_input(directory: str | os.PathLike[str], need_targets: bool
     return design, bundle
 
 
-def fabricate_params(config: FabricateParams | Mapping[str, Any] | None) -> FabricateParams:
+def _fabricate_settings(config: FabricateParams | Mapping[str, Any] | None) -> FabricateParams:
     """Settings from a :class:`FabricateParams`, a design configuration mapping (its
     ``fabricate`` section), or None (``config/design.yaml``): :func:`pneu_ros.config.design_config`."""
     from ..config import design_config
@@ -164,7 +164,7 @@ def fabricate_bundle(bundle_dir: str | os.PathLike[str], output_dir: str | os.Pa
             is written).
         RefusedError: the design cannot be made printable (no channel path, ...).
     """
-    params = fabricate_params(config)
+    params = _fabricate_settings(config)
     out = Path(output_dir) if output_dir is not None else Path(bundle_dir) / FABRICATION_DIR
     check_output_directory(out)
     if not isinstance(palette, Palette):

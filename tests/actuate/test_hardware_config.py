@@ -73,3 +73,14 @@ def test_calibration_round_trip_and_errors(tmp_path):
     (tmp_path / "none.yaml").write_text("other: {}\n")
     with pytest.raises(InputError, match="no 'calibration' section"):
         load_calibration(tmp_path / "none.yaml")
+
+
+@pytest.mark.parametrize(("section", "values", "match"), [
+    ("closed_loop", {"hysteresis_pa": 0.0}, "closed_loop.hysteresis_pa: must be > 0"),
+    ("closed_loop", {"step_ms": 0}, "closed_loop.step_ms: must be >= 1"),
+    ("chamber", {"rest_volume": -1e-6}, "chamber.rest_volume: must be > 0"),
+    ("chamber", {"inflated_volume": 1e-5}, "chamber.inflated_volume: must exceed rest_volume"),
+])
+def test_closed_loop_and_stand_in_chamber_are_range_checked(tmp_path, section, values, match):
+    with pytest.raises(InputError, match=match):
+        load_hardware_config(_write(tmp_path, lambda d: d[section].update(values)))
