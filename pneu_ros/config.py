@@ -194,7 +194,7 @@ def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str,
         value, current = parse_scalar(raw), node[parts[-1]]
         if isinstance(current, bool) and not isinstance(value, bool):
             raise InputError(f"--set {item!r}: {key} is true or false, got {raw!r}")
-        if isinstance(current, (int, float)) and not isinstance(current, bool) and \
+        if isinstance(current, (int, float)) and not isinstance(current, bool) and value != SUPPLY and \
                 (isinstance(value, bool) or not isinstance(value, (int, float))):
             raise InputError(f"--set {item!r}: {key} is a number, got {raw!r}")
         node[parts[-1]] = value

@@ -54,7 +54,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         description=("Rows: " + ", ".join(PAPER_TABLE1) + ". The -II rows are the full-space baseline of "
                      "Sec. 8. Time is the optimization's wall time (s), the palette stage included; Hausdorff is "
                      "the printed design's (on the palette), relative to the target's bounding-box diagonal, "
-                     "and the continuous optimum's follows it."))
+                     "and the continuous optimum's follows it. Pressures are unbounded, as in the paper "
+                     "(optimize.max_pressure=0 before your --set; --set optimize.max_pressure=supply bounds "
+                     "them by the rig's supply as `pneu design` does)."))
     p.add_argument("rows", metavar="SCENE", nargs="*", help="Table 1 rows to run (default: all)")
     p.add_argument("-o", "--output", metavar="DIR",
                    help="keep each row's design directory in DIR/<row> (and resume finished stages)")
@@ -79,8 +81,7 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from ..atomic import check_creatable
-    from ..config import load_design_config
-    from ..config import design_config
+    from ..config import design_config, load_design_config
     from ..design.pipeline import run_design_pipeline
     from ..design.scenes import make_scene
     from ..errors import InputError
@@ -126,15 +127,18 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+PAPER_PRESSURE = "optimize.max_pressure=0"
+
+
 def mesh_size(scene: str, size: str) -> tuple[bool, str | None, tuple[str, ...]]:
     """``(coarse, bound, overrides)`` of a scene at ``size`` (one of :data:`SIZES`): ``bound`` is
     ``"scene"`` for the scene's own TetGen volume bound, None for quality meshing only;
     ``overrides`` are ``key=value`` configuration overrides (before the user's ``--set``)."""
-    if size == "coarse":
-        return True, None, ()
-    if size == "full":
-        return False, "scene", ()
-    return PAPER_SIZE.get(scene, (False, "scene", ()))
+    coarse, bound, overrides = (True, None, ()) if size == "coarse" else (False, "scene", ()) if size == "full" \
+        else PAPER_SIZE.get(scene, (False, "scene", ()))
+    # Table 1 is the paper's, whose pressures are unbounded: the rig's supply is not one of its
+    # settings (see docs/printable.md for the design at the supply).
+    return coarse, bound, (PAPER_PRESSURE, *overrides)
 
 
 def header() -> str:
