@@ -119,17 +119,10 @@ def refreshed(page: str) -> str:
 
 
 def main(argv: list[str]) -> int:
-    stale = []
-    for path in sorted((ROOT / "docs").glob("*.md")):
-        page = path.read_text()
-        text = refreshed(page)
-        if text != page:
-            stale.append(path)
-            if "--check" not in argv:
-                path.write_text(text)
-    for path in stale:
-        print(f"{'out of date' if '--check' in argv else 'written'}: {path.relative_to(ROOT)}")
-    return 1 if stale and "--check" in argv else 0
+    from generated import write_or_check  # scripts/, this script's folder
+
+    return write_or_check({path: refreshed(path.read_text()) for path in sorted((ROOT / "docs").glob("*.md"))},
+                          ROOT, argv)
 
 
 if __name__ == "__main__":

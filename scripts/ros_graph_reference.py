@@ -20,15 +20,9 @@ from pneu_ros.nodes.reference import generated_files  # noqa: E402
 
 
 def main(argv: list[str]) -> int:
-    stale = []
-    for path, text in generated_files(ROOT).items():
-        if not path.is_file() or path.read_text() != text:
-            stale.append(path)
-            if "--check" not in argv:
-                path.write_text(text)
-    for path in stale:
-        print(f"{'out of date' if '--check' in argv else 'written'}: {path.relative_to(ROOT)}")
-    return 1 if stale and "--check" in argv else 0
+    from generated import write_or_check  # scripts/, this script's folder
+
+    return write_or_check(generated_files(ROOT), ROOT, argv)
 
 
 if __name__ == "__main__":
