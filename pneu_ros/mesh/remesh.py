@@ -39,6 +39,8 @@ class WorkingSurfaceParams:
             edge length is shortened (by ``refine_factor``, at most ``max_refinements`` times)
             until it does.
         iterations: remeshing iterations (split, collapse, flip, smooth, reproject).
+        feature_angle_deg: an edge whose faces meet at more than this dihedral angle (degrees)
+            is a feature the remesh keeps in place.
     """
 
     max_vertices: int = 12_000
@@ -49,6 +51,7 @@ class WorkingSurfaceParams:
     refine_factor: float = 0.75
     max_refinements: int = 4
     iterations: int = 6
+    feature_angle_deg: float = 30.0
 
     def __post_init__(self) -> None:
         from ..config import check_ranges
@@ -61,6 +64,8 @@ class WorkingSurfaceParams:
             raise InputError(f"surface.max_bad_share: must lie in [0, 1], got {self.max_bad_share}")
         if not 0 < self.refine_factor < 1:
             raise InputError(f"surface.refine_factor: must lie in (0, 1), got {self.refine_factor}")
+        if not 0 < self.feature_angle_deg < 180:
+            raise InputError(f"surface.feature_angle_deg: must lie in (0, 180), got {self.feature_angle_deg}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,20 +110,23 @@ def triangle_aspect_ratios(vertices: NDArray[np.float64], faces: NDArray[np.int6
     return longest / np.maximum(shortest_altitude, 1e-300)
 
 
-def _remesh(vertices: NDArray[np.float64], faces: NDArray[np.int64], edge_length: float, iterations: int,
-            max_deviation: float) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+def _remesh(vertices: NDArray[np.float64], faces: NDArray[np.int64], edge_length: float,
+            params: WorkingSurfaceParams) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     import pymeshlab
 
     # pymeshlab works in the mesh's own units; millimetres keep its absolute tolerances sane.
     # checksurfdist refuses collapses and flips that leave the input by more than half the
     # allowed deviation (measured on the figure of the corpus: 0.28 mm without, 0.08-0.09 mm with
-    # it and a 60 degree feature angle, at the same 1.35 mm edge).
+    # it, at the same 1.35 mm edge). The feature angle keeps creases, such as where an ear meets
+    # the head: the corpus's eared head lies 0.126 mm from its input with 60 degrees, 0.096 mm
+    # with 45 and 0.078 mm with 30, at the same vertex count (the figure in metres 0.108 ->
+    # 0.094 mm; the figure, the fish and the 50k-vertex figure change by under 0.003 mm).
     meshes = pymeshlab.MeshSet()
     meshes.add_mesh(pymeshlab.Mesh(vertices * 1e3, faces))
     meshes.meshing_isotropic_explicit_remeshing(targetlen=pymeshlab.PureValue(edge_length * 1e3),
-                                                iterations=iterations, reprojectflag=True, featuredeg=60.0,
-                                                checksurfdist=True,
-                                                maxsurfdist=pymeshlab.PureValue(0.5 * max_deviation * 1e3))
+                                                iterations=params.iterations, reprojectflag=True,
+                                                featuredeg=params.feature_angle_deg, checksurfdist=True,
+                                                maxsurfdist=pymeshlab.PureValue(0.5 * params.max_deviation * 1e3))
     mesh = meshes.current_mesh()
     return np.asarray(mesh.vertex_matrix(), dtype=np.float64) * 1e-3, np.asarray(mesh.face_matrix(), dtype=np.int64)
 
@@ -173,7 +181,7 @@ def working_surface(rest: NDArray[np.float64], faces: NDArray[np.int64], targets
                                                                              int(1.5 * len(rest)))
     finest = min(edge, edge_for(budget)) if params.edge_length <= 0 else edge
     for refinement in range(params.max_refinements + 1):
-        vertices, working_faces = _remesh(rest, faces, edge, params.iterations, params.max_deviation)
+        vertices, working_faces = _remesh(rest, faces, edge, params)
         # Both ways: the working vertices to the input, and the input's vertices to the working
         # surface. The first query's triangles and weights are also the targets' mapping.
         there, triangle, weights = _closest(vertices, rest, faces)

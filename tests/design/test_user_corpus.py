@@ -42,3 +42,18 @@ def test_small_shapes_get_through_the_target_deformation_and_chambers(name, tmp_
     layout = build_chamber_layout(rest, faces, targets, params, target_names=names, quiet=True)
     assert layout.n_chambers >= 1
     assert layout.min_wall_thickness >= params.wall_thickness - 1e-4
+
+
+@pytest.mark.parametrize("name", FAST_SHAPES)
+def test_the_working_surface_keeps_the_users_shape_within_the_printers_resolution(name, tmp_path) -> None:
+    from pneu_ros.mesh.remesh import WorkingSurfaceParams, working_surface
+
+    shape = SHAPES[name]()
+    rest_path, target_paths = shape.write(tmp_path)
+    rest, faces, targets, _ = read_design_inputs(rest_path, target_paths, units=shape.units)
+    params = build_params(WorkingSurfaceParams, load_design_config().get("surface"), "surface")
+    working = working_surface(rest, faces, targets, params)
+    assert working.within_tolerance and working.deviation <= params.max_deviation
+    assert len(working.vertices) <= params.max_vertices
+    if name in ("figure", "eared-head", "fish", "figure-in-metres"):  # slivers: remeshed at about their size
+        assert working.remeshed
