@@ -175,7 +175,8 @@ optimize:
   # Largest change of a scaled pressure p / E_soft per step (0.2: 202 kPa at E_soft 1.01 MPa).
   max_pressure_step: 0.2
   # At p = 0 the rest shape does not depend on beta: the first linearization is taken at this
-  # p / E_soft instead (0.1: 101 kPa), and its step accepted only if it lowers the objective.
+  # p / E_soft instead (0.1: 101 kPa), and its step accepted only if it lowers the objective
+  # (on the first iteration, if no step does, its best step: docs/optimize.md).
   probe_pressure: 0.1
   # Bound on |t| (the paper's sigmoid is unbounded; beyond the bound it is flat and the variable
   # only stalls the iteration): beta within [sigmoid(-11), sigmoid(11)] = [1.67e-5, 1 - 1.67e-5].

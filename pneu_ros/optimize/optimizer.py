@@ -131,6 +131,8 @@ def optimize_problem(problem: DesignProblem, params: OptimizeParams = OptimizePa
             # objective, at the iterate itself.
             bases = ([] if probe is None else [probe]) + [(state, value)]
             accepted = None
+            # The best trial from the probe that lowers the probe's own objective (see below).
+            off_rest: tuple[Any, float, Any, bool, float] | None = None
             rejections = 0
             start_damping = damping
             gradient_small = False
@@ -165,6 +167,9 @@ def optimize_problem(problem: DesignProblem, params: OptimizeParams = OptimizePa
                     if callback is not None:
                         callback({"trial": rejections, "objective": trial_value, "damping": used,
                                   "seconds": time.perf_counter() - start})
+                    if (probe is not None and base is probe[0] and trial is not None and trial_value < base_value
+                            and (off_rest is None or trial_value < off_rest[1])):
+                        off_rest = (trial, trial_value, step, limited, used)
                     if trial is not None and trial_value < value:
                         gain = (base_value - trial_value) / predicted if predicted > 0 else 0.0
                         damping *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
@@ -177,12 +182,22 @@ def optimize_problem(problem: DesignProblem, params: OptimizeParams = OptimizePa
                 if accepted is not None:
                     break
                 growth = 2.0
+            if accepted is None and off_rest is not None and iterations == 0:
+                # The rest shape is a stationary point without material sensitivities: its β
+                # gradient is 0, and where the first inflation of the still-uniform frame moves
+                # the shape away from the target every pressure gradient points below 0 too, so
+                # no step from it lowers the objective. A shape that is to deform must leave it:
+                # take the probe's best step even though it does not (yet) beat the rest shape.
+                # (The corpus's twisted, expanding bar with stiff end caps stopped here.)
+                accepted = off_rest
+                damping = off_rest[4]
             if accepted is None and gradient_small:
                 stop_reason = "gradient norm"
                 break
             if accepted is None:
                 stop_reason = "no step lowers the objective"
                 break
+            leaves_rest = accepted is off_rest
             trial, trial_value, step, limited, used = accepted
             decrease = (value - trial_value) / value if value > 0 else 0.0
             state, value = trial, trial_value
@@ -193,7 +208,7 @@ def optimize_problem(problem: DesignProblem, params: OptimizeParams = OptimizePa
                 callback(log[-1])
             bar.update(1)
             bar.set_postfix(objective=f"{value:.3e}", hausdorff=f"{max(log[-1]['hausdorff']):.2e}")
-            if decrease < params.relative_decrease_tolerance and not limited:
+            if decrease < params.relative_decrease_tolerance and not limited and not leaves_rest:
                 stop_reason = "relative decrease"
                 break
     if iterations:
