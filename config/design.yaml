@@ -50,8 +50,9 @@ surface:
   # Iterations of the isotropic remeshing.
   iterations: 6
   # An edge whose faces meet at more than this dihedral angle (degrees) is a crease the remesh
-  # keeps (30: the corpus's eared head 0.078 mm from its input, against 0.126 mm at 60).
-  feature_angle_deg: 30.0
+  # keeps. 30 brings the corpus's eared head to 0.078 mm from its input (0.126 mm at 60), but
+  # changes its always-rigid region (docs/input.md, "Working surface"); 60 stays the default.
+  feature_angle_deg: 60.0
 
 chambers:
   # Paper Sec. 4.2 rigid regions: region growing merges when ||F_l - F_m||_F^2 <= this.

@@ -288,7 +288,8 @@ def run_design_pipeline(rest_vertices: NDArray[np.float64], faces: NDArray[np.in
                 f"{', '.join(f'{h:.2e}' for h in result.hausdorff)} in {result.seconds:.1f} s")
             extra: dict[str, Any] = {"mode": mode, "stage_hashes": hashes}
             tet_material = None
-            if optimize_params.palette_aware and mode == "frame":
+            # A frame of no group (a chamber too small for one quad edge) has nothing to snap.
+            if optimize_params.palette_aware and mode == "frame" and design.n_groups:
                 report("palette", 0, nan, nan)
                 try:
                     on_palette = optimize_on_palette(

@@ -51,7 +51,7 @@ class WorkingSurfaceParams:
     refine_factor: float = 0.75
     max_refinements: int = 4
     iterations: int = 6
-    feature_angle_deg: float = 30.0
+    feature_angle_deg: float = 60.0
 
     def __post_init__(self) -> None:
         from ..config import check_ranges
@@ -120,7 +120,9 @@ def _remesh(vertices: NDArray[np.float64], faces: NDArray[np.int64], edge_length
     # it, at the same 1.35 mm edge). The feature angle keeps creases, such as where an ear meets
     # the head: the corpus's eared head lies 0.126 mm from its input with 60 degrees, 0.096 mm
     # with 45 and 0.078 mm with 30, at the same vertex count (the figure in metres 0.108 ->
-    # 0.094 mm; the figure, the fish and the 50k-vertex figure change by under 0.003 mm).
+    # 0.094 mm; the figure, the fish and the 50k-vertex figure change by under 0.003 mm). 60 is
+    # kept as the default: at 30-50 the eared head's always-rigid region comes out another way
+    # (docs/input.md, "Working surface").
     meshes = pymeshlab.MeshSet()
     meshes.add_mesh(pymeshlab.Mesh(vertices * 1e3, faces))
     meshes.meshing_isotropic_explicit_remeshing(targetlen=pymeshlab.PureValue(edge_length * 1e3),
