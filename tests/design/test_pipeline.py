@@ -263,3 +263,19 @@ def test_cli_design_resumes_and_prints_a_summary(finished, scene_files, tmp_path
     data = json.loads((copy / "design.json").read_text())
     assert data["target_names"] == [target.stem[len("target_"):]]
     assert np.asarray(data["pressures"]).shape == (1, 1)
+
+
+def test_a_chamber_too_small_for_a_frame_designs_with_pressures_only(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """The eared head's cheek at 30-degree creases: its chamber holds no quad edge of the frame
+    (docs/input.md, "Working surface"). The design mesh and the palette stage used to stop on the
+    empty frame; the design now goes on with pressures only."""
+    from user_corpus import SHAPES
+
+    shape = SHAPES["eared-head"]()
+    rest_path, target_paths = shape.write(tmp_path / "input")
+    rest, faces, targets, names = read_design_inputs(rest_path, target_paths, units=shape.units)
+    config = load_design_config(overrides=["surface.feature_angle_deg=30", "optimize.max_iterations=2",
+                                           "optimize.max_pressure=0", "optimize.hausdorff_samples=2000"])
+    content = run_design_pipeline(rest, faces, targets, names, tmp_path / "design", config, quiet=True)
+    assert content["table1"]["n_var_mat"] == 0 and "palette" not in content
+    assert content["table1"]["n_iteration"] == 2 and max(max(row) for row in content["pressures"]) > 0
