@@ -91,8 +91,10 @@ class StrengthReport:
     def headline(self) -> str:
         """One line: does the design keep the safety factor, and where not."""
         if self.ok:
-            return (f"strength: every target keeps the safety factor {self.safety_factor:g} "
-                    f"(smallest {self.smallest_factor:.2f})")
+            factor = self.smallest_factor
+            # An unloaded design (every pressure 0) has no stress to speak of: no 1e13 factors.
+            shown = f"{factor:.2f}" if factor < 1e3 else "above 1000"
+            return f"strength: every target keeps the safety factor {self.safety_factor:g} (smallest {shown})"
         worst = min(self.failing(), key=lambda e: e.factor)
         which = "stress" if worst.stress_factor <= worst.stretch_factor else "stretch"
         position = worst.stress_position if which == "stress" else worst.stretch_position

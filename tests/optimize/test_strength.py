@@ -57,6 +57,7 @@ def test_an_unstressed_state_has_infinite_factors_and_a_picture(stretched, tmp_p
     palette = load_palette()
     report = assess_strength(model, [model.mesh.vertices], ["rest"], np.zeros(model.mesh.n_tets, dtype=int), palette)
     assert report.ok and report.smallest_factor > 1e9  # round-off stress only
+    assert report.headline() == "strength: every target keeps the safety factor 2 (smallest above 1000)"
     draw_strength(tmp_path / "strength.png", report)
     assert (tmp_path / "strength.png").read_bytes()[:4] == b"\x89PNG"
 
