@@ -436,8 +436,11 @@ def _scene_heart(name: str, coarse: bool) -> Scene:
     width = 10 * MM
     targets = []
     for sign in (-1.0, 1.0):
-        # Half sign*x > 0 expands by up to 10 %, the other contracts, with a smooth tanh seam.
-        factor = 1.0 + 0.10 * np.tanh(sign * rest[:, 0] / width)
+        # Half sign*x > 0 expands by up to 10 % while the other keeps its size; tanh^2 makes the
+        # seam smooth (C1) and keeps the ring x = 0 where it is. (Until 2026-12-24 the other half
+        # contracted by as much: no chamber, whose pressure is never below the atmosphere, can
+        # shrink a half, and every design missed by those 3 mm, 3.4e-2 of the diagonal.)
+        factor = 1.0 + 0.10 * np.tanh(np.maximum(sign * rest[:, 0], 0.0) / width) ** 2
         targets.append(centre + (rest - centre) * factor[:, None])
     return Scene(name, rest, faces, tuple(targets), ("beat-left", "beat-right"),
                  _max_volume(rest, faces, name, coarse))
