@@ -243,9 +243,10 @@ def build_design_mesh(layout: Any, frame: FrameStructure, params: FrameParams | 
     kept = np.flatnonzero(counts > 0)
     renumber = np.full(frame.n_groups, -1, dtype=np.int64)
     renumber[kept] = np.arange(len(kept))
-    # (A frame of no group at all, around a chamber too small for one quad edge, leaves every
-    # layer tet soft: the design then has pressures only.)
-    tet_group = np.where(tet_group >= 0, renumber[np.maximum(tet_group, 0)], -1) if len(kept) else tet_group
+    # Indexed where a group is set only: a frame of no group at all (a chamber too small for one
+    # quad edge) leaves every layer tet soft, and the design then has pressures only.
+    grouped = tet_group >= 0
+    tet_group[grouped] = renumber[tet_group[grouped]]
     n_edge_groups = int(np.sum(frame.edge_group >= 0))
     group_kind = (kept >= n_edge_groups).astype(np.int8)
     edge_of_group = np.full(frame.n_groups, -1, dtype=np.int64)

@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError
+from .validate import triangle_areas
 
 
 @dataclasses.dataclass(frozen=True)
@@ -159,8 +160,7 @@ def working_surface(rest: NDArray[np.float64], faces: NDArray[np.int64], targets
     rest = np.asarray(rest, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
     targets = tuple(np.asarray(t, dtype=np.float64) for t in targets)
-    area = 0.5 * float(np.linalg.norm(np.cross(rest[faces[:, 1]] - rest[faces[:, 0]],
-                                               rest[faces[:, 2]] - rest[faces[:, 0]]), axis=1).sum())
+    area = float(triangle_areas(rest, faces).sum())
     # Edge of the equilateral triangulation with the given vertex count (V ~ 2 A / (sqrt(3) l^2)).
     def edge_for(count: int) -> float:
         return math.sqrt(2.0 * area / (math.sqrt(3.0) * count))

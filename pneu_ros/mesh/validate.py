@@ -139,6 +139,12 @@ def validate_surface(vertices: NDArray[np.float64], faces: NDArray[np.int64], na
         raise InputError(f"{name}: faces are oriented inward (negative enclosed volume)")
 
 
+def triangle_areas(vertices: NDArray[np.float64], faces: NDArray[np.int64]) -> NDArray[np.float64]:
+    """``(f,)`` triangle areas, m²."""
+    tri = np.asarray(vertices, dtype=np.float64)[faces]
+    return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+
+
 def signed_volume(vertices: NDArray[np.float64], faces: NDArray[np.int64]) -> float:
     """Signed enclosed volume (units^3); positive when the faces point outward."""
     v = np.asarray(vertices, dtype=np.float64)

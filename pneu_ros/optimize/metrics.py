@@ -6,12 +6,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError
-
-
-def triangle_areas(vertices: NDArray[np.float64], faces: NDArray[np.int64]) -> NDArray[np.float64]:
-    """``(f,)`` triangle areas, m^2."""
-    tri = np.asarray(vertices, dtype=np.float64)[faces]
-    return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+from ..mesh.validate import triangle_areas
 
 
 def vertex_areas(vertices: NDArray[np.float64], faces: NDArray[np.int64], n_vertices: int | None = None

@@ -3,8 +3,8 @@ import pytest
 
 from pneu_ros.errors import InputError
 from pneu_ros.mesh import sphere_surface
-from pneu_ros.optimize.metrics import (bbox_diagonal, hausdorff_distance, sample_surface, triangle_areas,
-                                       vertex_areas)
+from pneu_ros.mesh import triangle_areas
+from pneu_ros.optimize.metrics import bbox_diagonal, hausdorff_distance, sample_surface, vertex_areas
 
 
 def test_vertex_areas_are_a_third_of_the_one_ring() -> None:

@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 from ...errors import InputError, RefusedError
 from ...mesh.labels import ChamberLabel
 from ...mesh.tetmesh import TET_FACES, TetMesh
+from ...mesh.validate import triangle_areas
 from .strain import chamber_strain_field, violated_facets
 
 if TYPE_CHECKING:
@@ -548,8 +549,7 @@ def check_strain_directions(rest: NDArray[np.float64], targets: tuple[NDArray[np
     if len(targets) < 2:
         return 0.0
     violated = violated_facets(rest, targets, faces, params.max_strain_angle_deg, params.strain_anisotropy_tolerance)
-    area = 0.5 * np.linalg.norm(np.cross(rest[faces[:, 1]] - rest[faces[:, 0]], rest[faces[:, 2]] - rest[faces[:, 0]]),
-                                axis=1)
+    area = triangle_areas(rest, faces)
     share = float(area[violated].sum() / area.sum())
     if share > params.max_violated_share:
         raise RefusedError(

@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from scipy import sparse
 
 from ...mesh.tetmesh import TET_FACES
+from ...mesh.validate import triangle_areas
 
 
 def tet_adjacency(tets: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -95,6 +96,14 @@ def greedy_clusters(gradients: NDArray[np.float64], adjacency: sparse.csr_matrix
     return labels
 
 
+def rotation_deviation(gradients: NDArray[np.float64]) -> NDArray[np.float64]:
+    """How far each F ``(k, 3, 3)`` is from a rotation, ``(k,)``: ``max(|1/s_min - 1|, |s_max - 1|)``
+    over its singular values (paper Sec. 4.2's test against r_thres)."""
+    singular = np.linalg.svd(gradients, compute_uv=False)
+    with np.errstate(divide="ignore"):
+        return np.maximum(np.abs(1.0 / singular[:, -1] - 1.0), np.abs(singular[:, 0] - 1.0))
+
+
 def rigid_cluster_mask(gradients: NDArray[np.float64], labels: NDArray[np.int64],
                        rigid_threshold: float) -> NDArray[np.bool_]:
     """Per element: does its cluster's mean F satisfy max(|1/s_min - 1|, |s_max - 1|) <= r_thres?"""
@@ -103,18 +112,14 @@ def rigid_cluster_mask(gradients: NDArray[np.float64], labels: NDArray[np.int64]
     flat = gradients.reshape(len(gradients), 9)
     total = np.stack([np.bincount(labels, weights=flat[:, k], minlength=n_clusters) for k in range(9)], axis=1)
     mean = (total / counts[:, None]).reshape(n_clusters, 3, 3)
-    singular = np.linalg.svd(mean, compute_uv=False)
-    with np.errstate(divide="ignore"):
-        deviation = np.maximum(np.abs(1.0 / singular[:, -1] - 1.0), np.abs(singular[:, 0] - 1.0))
-    rigid = deviation <= rigid_threshold
+    rigid = rotation_deviation(mean) <= rigid_threshold
     return rigid[labels]
 
 
 def rigid_patches(gradients: NDArray[np.float64], adjacency: sparse.csr_matrix, rest: NDArray[np.float64],
                   faces: NDArray[np.int64], rigid_threshold: float, min_area: float) -> NDArray[np.bool_]:
     """Boundary facets ``(f,)`` in a connected patch of at least ``min_area`` (m²) whose facets
-    are each within ``rigid_threshold`` of a rotation (the singular-value test of
-    :func:`rigid_cluster_mask`, per facet).
+    are each within ``rigid_threshold`` of a rotation (:func:`rotation_deviation`, per facet).
 
     Not in the paper. Its greedy clusters grow across a patch's border into facets that differ
     from the patch's rotation by less than the gradient threshold, so a flat end that a bend
@@ -122,13 +127,8 @@ def rigid_patches(gradients: NDArray[np.float64], adjacency: sparse.csr_matrix, 
     """
     from scipy.sparse.csgraph import connected_components
 
-    singular = np.linalg.svd(gradients, compute_uv=False)
-    with np.errstate(divide="ignore"):
-        deviation = np.maximum(np.abs(1.0 / singular[:, -1] - 1.0), np.abs(singular[:, 0] - 1.0))
-    candidate = deviation <= rigid_threshold
+    candidate = rotation_deviation(gradients) <= rigid_threshold
     inside = sparse.diags(candidate.astype(np.float64))
     _, component = connected_components(inside @ adjacency @ inside, directed=False)
-    area = 0.5 * np.linalg.norm(np.cross(rest[faces[:, 1]] - rest[faces[:, 0]], rest[faces[:, 2]] - rest[faces[:, 0]]),
-                                axis=1)
-    patch_area = np.bincount(component, weights=area * candidate)
+    patch_area = np.bincount(component, weights=triangle_areas(rest, faces) * candidate)
     return candidate & (patch_area[component] >= min_area)
