@@ -21,7 +21,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-DEFAULT_SCENE = "cylinder-bend"
+DEFAULT_SCENE = "heart"
 RECORDED_TOPICS = ("/pneu/design", "/pneu/pose_target", "/pneu/chamber_pressures", "/pneu/valve_commands",
                    "/pneu/valve_state", "/pneu/predicted_surface")
 
@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
         scene_dir / "rest.obj", [scene_dir / f"target_{name}.obj" for name in scene.target_names])
     bundle = out / "design"
     content = run_design_pipeline(rest, faces, targets, names, bundle, config, quiet=not sys.stderr.isatty(),
-                                  log=lambda line: say(f"design: {line}"))
+                                  log=lambda line: say(f"design: {line}"), progress=iteration_lines(say))
     table = content["table1"]
     say(f"design: {table['n_chamber']} chamber(s), {table['n_var_mat']} material groups, {table['n_iteration']} "
         f"iteration(s), Hausdorff {', '.join(f'{h:.2e}' for h in table['hausdorff'])} of the diagonal")
@@ -120,6 +120,19 @@ def run(args: argparse.Namespace) -> int:
                         ("pose pictures", out / "poses")):
         print(f"  {label:16s} {path}")
     return 0
+
+
+def iteration_lines(say: Callable[[str], None]) -> Callable[[str, int, float, float], None]:
+    """The design pipeline's progress as one line per optimizer iteration (the stages' own
+    lines come through its log): without a terminal there is no progress bar, and a multi-target
+    optimization runs for minutes."""
+
+    def progress(stage: str, iteration: int, objective: float, hausdorff: float) -> None:
+        if iteration > 0:
+            say(f"design: {stage} iteration {iteration}: objective {objective:.3e}, "
+                f"largest Hausdorff {hausdorff:.2e} of the diagonal")
+
+    return progress
 
 
 def write_scene_files(scene: Any, directory: Path) -> Path:

@@ -8,7 +8,8 @@ of Sec. 4.2 finds the paper's chamber counts:
 - bends keep the concave side's length (times a small stretch) and lengthen the convex side,
   so a bend inflates one side of the cross-section only; four bends of a cylinder then give
   four quadrant chambers (paper Fig. 2), one bend gives one;
-- the heart's two targets expand one half while the other contracts (two chambers);
+- each of the heart's two targets expands one half while the other keeps its size (two
+  chambers: no gauge pressure can shrink a half);
 - the pure twist is volume preserving (refused), the twisted-expanded cube gains volume.
 
 Surfaces are built from structured grids at resolutions that give the rest tet mesh Table 1's

@@ -41,7 +41,7 @@ def draw_pose(pose: PosePicture, path: str | os.PathLike[str],
     face_error = error[faces].mean(axis=1)
     vmax = max(float(error.max()), 1e-3)
     cmap = matplotlib.colormaps["viridis"]
-    fig = plt.figure(figsize=(9, 4.6))
+    fig = plt.figure(figsize=(10.5, 4.6))
     ghost = pose.target_vertices if pose.target_vertices is not None else rest_vertices
     extent = v if ghost is None else np.vstack([v, ghost * 1e3])
     lo, hi = extent.min(axis=0), extent.max(axis=0)
@@ -58,6 +58,8 @@ def draw_pose(pose: PosePicture, path: str | os.PathLike[str],
             getattr(ax, f"set_{axis}label")(f"{axis} (mm)")
         ax.view_init(elev=elev, azim=azim)
         ax.set_box_aspect((1, 1, 1))
+    # Room between the views, or the left one's z label runs into the right one's axes.
+    fig.subplots_adjust(left=0.02, right=0.84, wspace=0.25)
     mappable = plt.cm.ScalarMappable(cmap=cmap, norm=matplotlib.colors.Normalize(0, vmax))
     fig.colorbar(mappable, ax=fig.axes, shrink=0.6, label="distance to target (mm)")
     fig.suptitle(pose.title)

@@ -23,6 +23,7 @@ def test_demo_designs_fabricates_drives_records_and_draws(tmp_path):
     run = subprocess.run(args, capture_output=True, text=True, timeout=900)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     assert "Where everything is:" in run.stdout
+    assert "design: optimize iteration 1: objective " in run.stdout  # progress without a terminal
 
     for path in ("scene/rest.obj", "scene/target_stretch.obj", "design/design.json", "design/error_heatmap.png",
                  "fabrication/report.md", "sequence.yaml", "run_bag/metadata.yaml", "valve_pins.csv"):
