@@ -90,6 +90,33 @@ def test_bend_strain_directions_follow_the_cylinder_axis() -> None:
     assert np.median(along_axis) > 0.9 and np.median(eigenvalues[middle, 0]) > 0.05
 
 
+@pytest.mark.parametrize("name", ["bending-cylinder", "heart"])
+def test_mirror_symmetric_targets_get_chambers_of_equal_size(name: str) -> None:
+    # The four bends and the heart's two beats are mirror images of each other, so their chambers
+    # must be too. On TetGen's quality mesh alone (large interior tets) the bending cylinder's
+    # came out 2.02 / 1.54 / 1.11 / 0.44 cm^3 and the heart's 7.22 / 5.09.
+    from pneu_ros.fem.pneumatic import chamber_volume
+
+    layout = layout_of(name)
+    volumes = [chamber_volume(v, f) for v, f in layout.chamber_surfaces]
+    assert max(volumes) <= 1.15 * min(volumes), [f"{v * 1e6:.2f} cm^3" for v in volumes]
+
+
+def test_analysis_mesh_bound_applies_to_several_targets_and_is_capped() -> None:
+    from pneu_ros.design.chambers.layout import ChamberParams, analysis_tet_volume
+
+    scene = make_scene("bending-cylinder", coarse=True)
+    rest, faces = scene.rest_vertices, scene.faces
+    params = ChamberParams()
+    regular = params.max_tet_edge ** 3 / (6 * np.sqrt(2))
+    assert analysis_tet_volume(rest, faces, 1, params) is None  # one target: the quality mesh
+    assert analysis_tet_volume(rest, faces, 4, params) == pytest.approx(regular)
+    assert analysis_tet_volume(rest, faces, 4, ChamberParams(max_tet_volume=2e-8)) == 2e-8
+    # 100 tets at most: the bound grows to about twice the object's volume over 100.
+    capped = analysis_tet_volume(rest, faces, 4, ChamberParams(max_tets=100))
+    assert capped == pytest.approx(2 * np.pi * 0.02 ** 2 * 0.08 / 100, rel=0.05)
+
+
 def test_deformed_tet_meshes_match_the_targets() -> None:
     layout = layout_of("bending-cylinder")
     n = len(layout.rest_vertices)

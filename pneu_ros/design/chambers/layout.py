@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -77,7 +78,16 @@ class ChamberParams:
             50 steps), while the linear tet solves all eight scenes.
         fem_tolerance: relative force residual of the boundary-driven Newton solve (volume
             changes need far less than the FEM core's default accuracy).
-        max_tet_volume: TetGen volume bound, m^3 (0: none).
+        max_tet_volume: TetGen volume bound, m^3 (0: none, or the bound below).
+        max_tet_edge: with two or more targets and no ``max_tet_volume``, the tets are bounded
+            to the volume of a regular tet of this edge, m (not in the paper). The descriptor
+            compares a tet's volume gains between targets; a tet as wide as the wall averages a
+            bend's strain profile across the cross-section, its gains come out nearly equal, and
+            mirror-symmetric targets got chambers of unequal size (the bending cylinder's four:
+            2.02 / 1.54 / 1.11 / 0.44 cm^3 on the quality mesh, 2.02-2.17 at 4.5 mm). One target
+            compares nothing, and keeps the quality mesh. 0: off.
+        max_tets: the bound above is relaxed so that the object holds about this many tets at
+            most (a large object at a 4.5 mm edge would need millions).
         grid_spacing, smoothing_sigma, thickness_margin, target_edge_length: chamber surface
             reconstruction, m (see :mod:`pneu_ros.design.chambers.surfaces`).
         max_decimation: largest share of the contour's triangles removed by decimation.
@@ -106,6 +116,8 @@ class ChamberParams:
     element: str = "linear"
     fem_tolerance: float = 1e-6
     max_tet_volume: float = 0.0
+    max_tet_edge: float = 4.5e-3
+    max_tets: int = 60000
     grid_spacing: float = 0.8e-3
     smoothing_sigma: float = 1.0e-3
     thickness_margin: float = 0.6e-3
@@ -126,7 +138,8 @@ class ChamberParams:
                                "smoothing_sigma", "target_edge_length", "max_strain_angle_deg"),
                      non_negative=("gradient_threshold", "rigid_threshold", "merge_ratio", "min_volume_gain",
                                    "descriptor_margin", "max_violated_share", "strain_anisotropy_tolerance",
-                                   "anchor_tolerance", "max_tet_volume", "thickness_margin", "max_decimation",
+                                   "anchor_tolerance", "max_tet_volume", "max_tet_edge", "max_tets",
+                                   "thickness_margin", "max_decimation",
                                    "relaxation_iterations", "taubin_iterations", "max_refinement_iterations",
                                    "rigid_patch_area"))
         if not -1.0 < self.poisson_ratio < 0.5:
@@ -670,6 +683,24 @@ def deform_to_targets(tet_mesh: TetMesh, targets: tuple[NDArray[np.float64], ...
     return tuple(out)
 
 
+def analysis_tet_volume(rest_vertices: NDArray[np.float64], faces: NDArray[np.int64], n_targets: int,
+                        params: ChamberParams) -> float | None:
+    """TetGen's volume bound (m^3) for the chamber analysis's tet mesh, or None (quality only):
+    ``params.max_tet_volume`` if set; with two or more targets, the volume of a regular tet of
+    edge ``params.max_tet_edge``, relaxed to at most about ``params.max_tets`` tets."""
+    from ...fem.pneumatic import chamber_volume
+
+    if params.max_tet_volume > 0:
+        return params.max_tet_volume
+    if n_targets < 2 or params.max_tet_edge <= 0:
+        return None
+    regular = params.max_tet_edge ** 3 / (6.0 * math.sqrt(2.0))
+    # TetGen's tets average about half the bound (the bending cylinder at 1e-8 m^3: 18,657 tets
+    # in 1.0e-4 m^3), smaller still near a fine surface.
+    floor = 2.0 * chamber_volume(rest_vertices, faces) / max(params.max_tets, 1)
+    return max(regular, floor)
+
+
 def build_chamber_layout(rest_vertices: NDArray[np.float64], faces: NDArray[np.int64],
                          targets: tuple[NDArray[np.float64], ...] | list[NDArray[np.float64]],
                          params: ChamberParams = ChamberParams(), fixed: NDArray[np.bool_] | None = None,
@@ -712,7 +743,8 @@ def build_chamber_layout(rest_vertices: NDArray[np.float64], faces: NDArray[np.i
     violated_share = check_strain_directions(rest, targets, faces, params)
     lap("validate")
     tet_mesh = split_unflipped_boundary_tets(
-        tetrahedralize(rest, faces, max_volume=params.max_tet_volume or None, split_boundary_tets=False),
+        tetrahedralize(rest, faces, max_volume=analysis_tet_volume(rest, faces, len(targets), params),
+                       split_boundary_tets=False),
         len(rest), targets)
     lap("tetrahedralize")
     deformed = deform_to_targets(tet_mesh, targets, params, quiet=quiet, target_names=names)
