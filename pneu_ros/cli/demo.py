@@ -22,6 +22,13 @@ from pathlib import Path
 from typing import Any
 
 DEFAULT_SCENE = "heart"
+# Before the user's --set (which wins): the demo's optimizer stops once an accepted iteration
+# lowers the objective by less than 1 % (the design default is 0.1 %). On the coarse heart the
+# default ran 32 iterations; from the 14th on, 18 iterations took 4 minutes and moved the
+# largest Hausdorff from 1.30e-2 to 1.27e-2 (benchmarks/README.md). The palette stage takes the
+# all-at-once snap only, not also the 3-round schedule (2.4 of its 2.7 minutes on the heart, for
+# 1.29e-2 -> 1.27e-2).
+DEMO_OVERRIDES = ("optimize.relative_decrease_tolerance=1e-2", "optimize.palette_rounds=1")
 RECORDED_TOPICS = ("/pneu/design", "/pneu/pose_target", "/pneu/chamber_pressures", "/pneu/valve_commands",
                    "/pneu/valve_state", "/pneu/predicted_surface")
 
@@ -75,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--hold: must be a finite number > 0 s, got {args.hold}")
     if args.ros_domain is not None and not MIN_DOMAIN <= args.ros_domain <= MAX_DOMAIN:
         raise InputError(f"--ros-domain: must be in {MIN_DOMAIN}..{MAX_DOMAIN}, got {args.ros_domain}")
-    config = load_design_config(overrides=args.overrides)
+    config = load_design_config(overrides=[*DEMO_OVERRIDES, *args.overrides])
     design_config(config)  # every stage's ranges, and fabrication's, before anything is written
     check_creatable(args.output)
     out = Path(args.output).resolve()

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import threading
 import time
 from pathlib import Path
@@ -104,7 +105,7 @@ class ShapePredictor:
         return nearest, mismatch, placed[nearest]
 
     def volume_curves(self, samples: int = 9, max_pressure_factor: float = DESIGN_PRESSURE_MARGIN,
-                      min_max_pressure: float = 10e3, cache: bool = True
+                      min_max_pressure: float = 10e3, cache: bool = True, processes: int | None = None
                       ) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
         """Per chamber ``(pressures (k,) Pa from 0, volumes (k,) m^3)``.
 
@@ -114,6 +115,10 @@ class ShapePredictor:
         are read from the bundle's ``volume_curves.json`` when it holds this sweep of these
         bundle files, and otherwise saved there; a bundle directory that cannot be written only
         goes uncached. :attr:`curves_note` then says which happened.
+
+        The chambers' sweeps are independent: with two or more chambers they run in up to
+        ``processes`` worker processes (default: one per core, at most one per chamber; 1: here),
+        each reading the bundle from its directory. The curves are the same either way.
         """
         if samples < 2:
             raise InputError(f"samples: need at least 2, got {samples}")
@@ -134,11 +139,14 @@ class ShapePredictor:
                     return saved
             start = time.perf_counter()
             curves = []
+            sweeps = []
             for chamber in range(self.n_chambers):
                 design_top = float(self.bundle.pressures[:, chamber].max(initial=0.0))
                 top = max(min_max_pressure, max_pressure_factor * design_top)
-                pressures = np.linspace(0.0, top, samples)
-                volumes = np.asarray(volume_pressure_curve(self.bundle, chamber, pressures.tolist()))
+                sweeps.append(np.linspace(0.0, top, samples))
+            workers = min(self.n_chambers, os.cpu_count() or 1) if processes is None else processes
+            all_volumes = self._sweep(sweeps, workers)
+            for chamber, (pressures, volumes) in enumerate(zip(sweeps, all_volumes, strict=True)):
                 ok = np.isfinite(volumes)
                 if ok.sum() < 2:
                     raise InputError(f"chamber {self.bundle.chamber_names[chamber]}: V(p) did not converge")
@@ -156,6 +164,18 @@ class ShapePredictor:
                     self.curves_note += f", not saved ({path}: {exc.strerror})"
         return curves
 
+    def _sweep(self, sweeps: list[NDArray[np.float64]], workers: int) -> list[NDArray[np.float64]]:
+        """Each chamber's volumes ``(k,)`` m^3 at its pressures, in ``workers`` processes."""
+        if workers < 2 or len(sweeps) < 2:
+            return [np.asarray(volume_pressure_curve(self.bundle, c, p.tolist())) for c, p in enumerate(sweeps)]
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        # Spawned, not forked: the caller may be a ROS node with threads (and BLAS's).
+        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            jobs = [pool.submit(_sweep_chamber, str(self.bundle.path), c, p.tolist()) for c, p in enumerate(sweeps)]
+            return [job.result() for job in jobs]
+
     def _saved_curves(self, path: Path, sweep: dict[str, Any]
                       ) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]] | None:
         """The curves in ``path`` if it holds exactly this sweep of these bundle files, else None."""
@@ -170,3 +190,10 @@ class ShapePredictor:
                     for c in entries]
         except (OSError, ValueError, KeyError, TypeError, AttributeError):
             return None  # absent, unreadable or another sweep's: sweep again and replace it
+
+
+def _sweep_chamber(bundle_path: str, chamber: int, pressures: list[float]) -> NDArray[np.float64]:
+    """One chamber's V(p) sweep in a worker process (see :meth:`ShapePredictor.volume_curves`)."""
+    from .bundle import load_design_bundle
+
+    return np.asarray(volume_pressure_curve(load_design_bundle(bundle_path), chamber, pressures))

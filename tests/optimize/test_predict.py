@@ -1,5 +1,7 @@
 """Shape prediction for a finished bundle (what simulation_node serves) and the pose pictures."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -121,3 +123,30 @@ def test_pose_pictures_are_written_as_png(bundle, tmp_path) -> None:
     assert image.ndim == 3 and image.shape[0] > 200 and image.shape[1] > 400
     assert image[..., :3].std() > 0.05  # something was drawn
     assert not list((tmp_path / "poses").glob(".*"))  # no temporary files left behind
+
+
+def test_volume_curves_of_several_chambers_are_the_same_in_worker_processes(small_two_chamber_design,
+                                                                            tmp_path) -> None:
+    # Each chamber's sweep runs in its own spawned process; serial and parallel must agree.
+    from pneu_ros.atomic import atomic_directory
+    from pneu_ros.optimize import OptimizeParams, design_problem, optimize_problem, write_design_bundle
+    from pneu_ros.optimize.problem import PneumaticObjective
+
+    design, fixed = small_two_chamber_design
+    params = OptimizeParams(max_iterations=1)
+    problem = design_problem(design, params, fixed=fixed)
+    objective = PneumaticObjective(problem, params)
+    known = objective.solve_state(np.full(objective.n_groups, -2.0), np.array([[0.3, 0.0], [0.0, 0.3]]),
+                                  np.tile(np.eye(3), (2, 1, 1)), np.zeros((2, 3)))
+    targets = tuple(e.x[: problem.n_outer] for e in known.equilibria)
+    problem = dataclasses.replace(problem, targets=targets)
+    result = optimize_problem(problem, params, quiet=True)
+    with atomic_directory(tmp_path / "design") as staging:
+        write_design_bundle(staging, problem, result, params, tet_kind=design.tet_kind, timings={})
+    predictor = ShapePredictor(load_design_bundle(tmp_path / "design"))
+    serial = predictor.volume_curves(samples=3, cache=False, processes=1)
+    parallel = predictor.volume_curves(samples=3, cache=False, processes=2)
+    assert len(serial) == 2
+    for (p_serial, v_serial), (p_parallel, v_parallel) in zip(serial, parallel, strict=True):
+        assert np.array_equal(p_serial, p_parallel) and np.allclose(v_serial, v_parallel, rtol=1e-12)
+        assert np.all(np.diff(v_serial) > 0)
