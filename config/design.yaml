@@ -88,9 +88,9 @@ chambers:
   # TetGen volume bound (m^3); 0 = quality meshing only, or the bound of max_tet_edge.
   max_tet_volume: 0.0
   # Not in the paper: with two or more targets, tets no larger than a regular tet of this edge
-  # (m), or mirror-symmetric targets get chambers of unequal size (large tets average a bend's
-  # strain profile across the section); relaxed to about max_tets tets at most. 0 = off.
-  max_tet_edge: 0.0045
+  # (m; relaxed to about max_tets tets at most). 4.5e-3 gives mirror-symmetric targets chambers
+  # of equal size, but moves the always-rigid region: one corpus shape then misses. 0 = off.
+  max_tet_edge: 0.0
   max_tets: 60000
   # Chamber surface reconstruction (m): indicator grid spacing, Gaussian sigma, extra wall margin
   # kept by the grid cut, target edge length after decimation.

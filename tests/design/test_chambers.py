@@ -11,7 +11,7 @@ import pytest
 from design_helpers import layout_of
 
 from pneu_ros.cli.main import main
-from pneu_ros.design.chambers import ChamberLayout, build_chamber_layout
+from pneu_ros.design.chambers import ChamberLayout, ChamberParams, build_chamber_layout
 from pneu_ros.design.scenes import PAPER_CHAMBERS, SCENE_NAMES, make_scene
 from pneu_ros.errors import RefusedError
 from pneu_ros.mesh import check_no_self_intersection, validate_surface, winding_number
@@ -91,13 +91,15 @@ def test_bend_strain_directions_follow_the_cylinder_axis() -> None:
 
 
 @pytest.mark.parametrize("name", ["bending-cylinder", "heart"])
-def test_mirror_symmetric_targets_get_chambers_of_equal_size(name: str) -> None:
+def test_bounded_analysis_mesh_gives_mirror_symmetric_targets_chambers_of_equal_size(name: str) -> None:
     # The four bends and the heart's two beats are mirror images of each other, so their chambers
-    # must be too. On TetGen's quality mesh alone (large interior tets) the bending cylinder's
-    # came out 2.02 / 1.54 / 1.11 / 0.44 cm^3 and the heart's 7.22 / 5.09.
+    # should be too. On TetGen's quality mesh alone (large interior tets; the default) the bending
+    # cylinder's come out 2.02 / 1.54 / 1.11 / 0.44 cm^3 and the heart's 7.22 / 5.09.
     from pneu_ros.fem.pneumatic import chamber_volume
 
-    layout = layout_of(name)
+    scene = make_scene(name, coarse=True)
+    layout = build_chamber_layout(scene.rest_vertices, scene.faces, scene.targets,
+                                  target_names=scene.target_names, params=ChamberParams(max_tet_edge=4.5e-3))
     volumes = [chamber_volume(v, f) for v, f in layout.chamber_surfaces]
     assert max(volumes) <= 1.15 * min(volumes), [f"{v * 1e6:.2f} cm^3" for v in volumes]
 
@@ -107,13 +109,14 @@ def test_analysis_mesh_bound_applies_to_several_targets_and_is_capped() -> None:
 
     scene = make_scene("bending-cylinder", coarse=True)
     rest, faces = scene.rest_vertices, scene.faces
-    params = ChamberParams()
+    assert analysis_tet_volume(rest, faces, 4, ChamberParams()) is None  # off by default
+    params = ChamberParams(max_tet_edge=4.5e-3)
     regular = params.max_tet_edge ** 3 / (6 * np.sqrt(2))
     assert analysis_tet_volume(rest, faces, 1, params) is None  # one target: the quality mesh
     assert analysis_tet_volume(rest, faces, 4, params) == pytest.approx(regular)
     assert analysis_tet_volume(rest, faces, 4, ChamberParams(max_tet_volume=2e-8)) == 2e-8
     # 100 tets at most: the bound grows to about twice the object's volume over 100.
-    capped = analysis_tet_volume(rest, faces, 4, ChamberParams(max_tets=100))
+    capped = analysis_tet_volume(rest, faces, 4, ChamberParams(max_tet_edge=4.5e-3, max_tets=100))
     assert capped == pytest.approx(2 * np.pi * 0.02 ** 2 * 0.08 / 100, rel=0.05)
 
 

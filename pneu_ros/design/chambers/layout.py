@@ -80,12 +80,15 @@ class ChamberParams:
             changes need far less than the FEM core's default accuracy).
         max_tet_volume: TetGen volume bound, m^3 (0: none, or the bound below).
         max_tet_edge: with two or more targets and no ``max_tet_volume``, the tets are bounded
-            to the volume of a regular tet of this edge, m (not in the paper). The descriptor
-            compares a tet's volume gains between targets; a tet as wide as the wall averages a
-            bend's strain profile across the cross-section, its gains come out nearly equal, and
-            mirror-symmetric targets got chambers of unequal size (the bending cylinder's four:
-            2.02 / 1.54 / 1.11 / 0.44 cm^3 on the quality mesh, 2.02-2.17 at 4.5 mm). One target
-            compares nothing, and keeps the quality mesh. 0: off.
+            to the volume of a regular tet of this edge, m (not in the paper; 0, the default:
+            off). The descriptor compares a tet's volume gains between targets; a tet as wide as
+            the wall averages a bend's strain profile across the cross-section, its gains come
+            out nearly equal, and mirror-symmetric targets get chambers of unequal size (the
+            bending cylinder's four: 2.02 / 1.54 / 1.11 / 0.44 cm^3 on the quality mesh,
+            2.00-2.17 at 4.5 mm). It is off because the finer mesh also moves the always-rigid
+            region, which depends on where the region growing's seeds fall: the user corpus's
+            figure with two poses then lost most of one chamber (0.97 -> 0.06 cm^3) and missed
+            (2.39e-2 against 7.81e-3). One target compares nothing and keeps the quality mesh.
         max_tets: the bound above is relaxed so that the object holds about this many tets at
             most (a large object at a 4.5 mm edge would need millions).
         grid_spacing, smoothing_sigma, thickness_margin, target_edge_length: chamber surface
@@ -116,7 +119,7 @@ class ChamberParams:
     element: str = "linear"
     fem_tolerance: float = 1e-6
     max_tet_volume: float = 0.0
-    max_tet_edge: float = 4.5e-3
+    max_tet_edge: float = 0.0
     max_tets: int = 60000
     grid_spacing: float = 0.8e-3
     smoothing_sigma: float = 1.0e-3
