@@ -225,6 +225,13 @@ optimize:
   # Strength report: the factor asked between each material's data-sheet limits (elongation and
   # tensile strength at break, config/materials.yaml) and the largest stretch and Cauchy stress.
   safety_factor: 2.0
+  # Strength in the loop (not in the paper, issue 17): the objective penalizes every tet whose
+  # largest principal stretch uses more than its material's allowed strain at safety_factor, the
+  # smaller of the elongation at break and the stretch at which a uniaxial pull reaches the tensile
+  # strength (docs/printable.md). strength_weight is w in sum w (v/V) (u - 1)^2 over those tets (v/V
+  # a tet's share of the volume, u the share of its allowed strain used). false: reported only.
+  strength_limit: true
+  strength_weight: 1.0
 
 fabricate:
   # Air channels (paper Sec. 6: one 2 mm radius channel per chamber, placed by hand there;

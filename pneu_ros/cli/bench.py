@@ -54,9 +54,11 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         description=("Rows: " + ", ".join(PAPER_TABLE1) + ". The -II rows are the full-space baseline of "
                      "Sec. 8. Time is the optimization's wall time (s), the palette stage included; Hausdorff is "
                      "the printed design's (on the palette), relative to the target's bounding-box diagonal, "
-                     "and the continuous optimum's follows it. Pressures are unbounded, as in the paper "
-                     "(optimize.max_pressure=0 before your --set; --set optimize.max_pressure=supply bounds "
-                     "them by the rig's supply as `pneu design` does)."))
+                     "and the continuous optimum's follows it. Pressures are unbounded and strength is "
+                     "reported, not limited, as in the paper (optimize.max_pressure=0 and "
+                     "optimize.strength_limit=false before your --set; --set optimize.max_pressure=supply and "
+                     "optimize.strength_limit=true design for the rig's supply and the materials' strength as "
+                     "`pneu design` does)."))
     p.add_argument("rows", metavar="SCENE", nargs="*", help="Table 1 rows to run (default: all)")
     p.add_argument("-o", "--output", metavar="DIR",
                    help="keep each row's design directory in DIR/<row> (and resume finished stages)")
@@ -127,7 +129,8 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-PAPER_PRESSURE = "optimize.max_pressure=0"
+# The paper's setting, before the user's --set: no supply bound, and strength not in the objective.
+PAPER_SETTINGS = ("optimize.max_pressure=0", "optimize.strength_limit=false")
 
 
 def mesh_size(scene: str, size: str) -> tuple[bool, str | None, tuple[str, ...]]:
@@ -136,9 +139,10 @@ def mesh_size(scene: str, size: str) -> tuple[bool, str | None, tuple[str, ...]]
     ``overrides`` are ``key=value`` configuration overrides (before the user's ``--set``)."""
     coarse, bound, overrides = (True, None, ()) if size == "coarse" else (False, "scene", ()) if size == "full" \
         else PAPER_SIZE.get(scene, (False, "scene", ()))
-    # Table 1 is the paper's, whose pressures are unbounded: the rig's supply is not one of its
-    # settings (see docs/printable.md for the design at the supply).
-    return coarse, bound, (PAPER_PRESSURE, *overrides)
+    # Table 1 is the paper's, whose pressures are unbounded and whose objective knows no strength:
+    # neither the rig's supply nor the materials' limits are its settings (docs/printable.md has
+    # the design within both).
+    return coarse, bound, (*PAPER_SETTINGS, *overrides)
 
 
 def header() -> str:

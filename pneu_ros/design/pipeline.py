@@ -185,7 +185,7 @@ def run_design_pipeline(rest_vertices: NDArray[np.float64], faces: NDArray[np.in
     from ..optimize import design_problem, optimize_problem, write_design_bundle
     from ..optimize.palette import load_palette
     from ..optimize.snapping import optimize_on_palette
-    from ..optimize.strength import design_strength
+    from ..optimize.strength import design_strength, stretch_limit
     from .chambers import ChamberLayout, build_chamber_layout, validate_inputs
     from .design_mesh import DesignMesh, build_design_mesh
     from .frame import build_frame_from_layout
@@ -276,7 +276,8 @@ def run_design_pipeline(rest_vertices: NDArray[np.float64], faces: NDArray[np.in
             _remove_design_outputs(staging)
             start = time.perf_counter()
             fixed = np.asarray(layout.fixed, dtype=bool)
-            problem = design_problem(design, optimize_params, mode, fixed=fixed)
+            limit = stretch_limit(palette, optimize_params.safety_factor) if optimize_params.strength_limit else None
+            problem = design_problem(design, optimize_params, mode, fixed=fixed, stretch_limit=limit)
 
             def on_iteration(entry: dict[str, Any]) -> None:
                 if "iteration" in entry:  # accepted iterations only, not trial steps

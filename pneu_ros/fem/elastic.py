@@ -397,6 +397,11 @@ class ElasticModel(TetModelBase):
         return [self.mesh.tets, node_pairs], [None, (np.array([0]), np.array([1]))]
 
     # --- kinematics -----------------------------------------------------------------------
+    @property
+    def rest_inverse(self) -> NDArray[np.float64]:
+        """``D_m^{-1} (m, 3, 3)`` 1/m, the inverse rest edge matrix of every tet (F = D_s D_m^{-1})."""
+        return np.asarray(self._rest_inverse, dtype=np.float64)
+
     def deformation_gradients(self, x: ArrayLike) -> NDArray[np.float64]:
         """``F (m, 3, 3)`` of every tet at positions ``x``."""
         return tet_deformation_gradients(self.mesh.vertices, self._positions(x), self.mesh.tets, self._rest_inverse)

@@ -158,6 +158,8 @@ def write_design_bundle(directory: str | os.PathLike[str], problem: DesignProble
                       "interpolation": params.interpolation, "lame": lame, "element": element},
         "optimization": {"stop_reason": result.stop_reason, "objective": result.objective,
                          "match_term": result.match_term, "energy_term": result.energy_term,
+                         "strength_term": result.strength_term,
+                         "strength_limit": params.strength_limit, "strength_weight": params.strength_weight,
                          "alpha": params.alpha, "n_unknowns": result.n_unknowns,
                          "max_pressure": params.max_pressure or None,
                          "indefinite_factorizations": result.indefinite_factorizations},
@@ -173,6 +175,11 @@ def write_design_bundle(directory: str | os.PathLike[str], problem: DesignProble
     content = _jsonable(content)
     write_text_atomic(d / DESIGN_JSON, json.dumps(content, indent=2) + "\n")
     return content
+
+
+# The strength penalty's share of the final objective from which the summary says the limit
+# held the design back (below it a few tets graze their limit and the shape is the unlimited one).
+STRENGTH_HOLDS_BACK = 0.01
 
 
 def design_headlines(content: dict[str, Any]) -> list[str]:
@@ -198,6 +205,12 @@ def design_headlines(content: dict[str, Any]) -> list[str]:
         lines.append(f"strength: smallest safety factor {text}, " + (
             f"keeps the required {strength['safety_factor']:g}" if strength.get("ok") else
             f"BELOW the required {strength['safety_factor']:g} (see strength.png and design.json 'strength')"))
+    optimization = content.get("optimization", {})
+    penalty, objective = optimization.get("strength_term") or 0.0, optimization.get("objective") or 0.0
+    if optimization.get("strength_limit") and objective > 0 and penalty >= STRENGTH_HOLDS_BACK * objective:
+        lines.append(f"strength: the limit holds the design back ({100 * penalty / objective:.0f} % of the objective "
+                     "is stretch beyond the allowed): its shape is the closest the optimizer found within the "
+                     "limits; optimize.strength_limit=false designs without them")
     palette = content.get("palette")
     if palette:
         lines.append("palette: continuous optimum " + ", ".join(f"{h:.2e}" for h in palette["continuous_hausdorff"])

@@ -36,6 +36,8 @@ from .problem import DesignProblem, PneumaticObjective, State
 if TYPE_CHECKING:
     from tqdm import tqdm  # imported when a run starts; untyped, so Any to mypy
 
+    from .strength import StretchLimit
+
 KIND_SOFT, KIND_RIGID, KIND_FRAME = 0, 1, 2
 
 
@@ -55,7 +57,8 @@ class DesignResult:
         rigid_motions: K ``(4, 4)`` transforms applied to the simulated shape (identity when
             anchored).
         hausdorff: per target, Hausdorff distance / target bbox diagonal.
-        objective, match_term, energy_term: final Φ and its two parts (dimensionless).
+        objective, match_term, energy_term: final Φ and its parts (dimensionless); strength_term
+            the strength penalty's part (0 when no tet is stretched beyond its limit).
         iterations: accepted LM iterations.
         stop_reason: why the iteration stopped.
         log: one dict per iteration (objective, hausdorff, step, damping, ...).
@@ -85,6 +88,7 @@ class DesignResult:
     n_unknowns: int
     cpu_seconds: float = float("nan")
     tet_poisson: NDArray[np.float64] | None = None
+    strength_term: float = 0.0
 
 
 def _progress(total: int, quiet: bool) -> tqdm:
@@ -311,9 +315,9 @@ class _StepSolver:
 
 def _log_entry(objective: PneumaticObjective, state: State, iteration: int, value: float, step: float,
                damping: float, rejections: int, start: float) -> dict[str, Any]:
-    match, energy = objective.objective_terms(state)
+    match, energy, strength = objective.objective_terms(state)
     return {
-        "iteration": iteration, "objective": value, "match": match, "energy": energy,
+        "iteration": iteration, "objective": value, "match": match, "energy": energy, "strength": strength,
         "hausdorff": objective.hausdorff(state, objective.params.progress_hausdorff_samples),
         "step": step, "damping": damping,
         "rejected_steps": rejections,
@@ -326,7 +330,7 @@ def _log_entry(objective: PneumaticObjective, state: State, iteration: int, valu
 def _result(objective: PneumaticObjective, state: State, value: float, iterations: int, stop_reason: str,
             log: list[dict[str, Any]], seconds: float, indefinite: int, hausdorff: list[float]) -> DesignResult:
     materials = objective.problem.materials
-    match, energy = objective.objective_terms(state)
+    match, energy, strength = objective.objective_terms(state)
     motions = []
     for j in range(objective.n_targets):
         transform = np.eye(4)
@@ -341,7 +345,7 @@ def _result(objective: PneumaticObjective, state: State, value: float, iteration
         equilibrium_positions=tuple(e.x for e in state.equilibria),
         outer_positions=tuple(objective.outer_positions(state, j) for j in range(objective.n_targets)),
         rigid_motions=tuple(motions), hausdorff=tuple(hausdorff), objective=value,
-        match_term=match, energy_term=energy, iterations=iterations, stop_reason=stop_reason,
+        match_term=match, energy_term=energy, strength_term=strength, iterations=iterations, stop_reason=stop_reason,
         log=tuple(log), seconds=seconds, indefinite_factorizations=indefinite, n_unknowns=objective.n_unknowns)
 
 
@@ -357,7 +361,8 @@ def anchored_outer_vertices(rest_outer: NDArray[np.float64], targets: tuple[NDAr
 
 def design_problem(design: Any, params: OptimizeParams = OptimizeParams(), mode: str = "frame",
                    fixed: NDArray[np.bool_] | None = None,
-                   targets: tuple[NDArray[np.float64], ...] | None = None) -> DesignProblem:
+                   targets: tuple[NDArray[np.float64], ...] | None = None,
+                   stretch_limit: StretchLimit | None = None) -> DesignProblem:
     """The :class:`DesignProblem` of a design mesh (``pneu_ros.design.design_mesh.DesignMesh``).
 
     Args:
@@ -371,6 +376,8 @@ def design_problem(design: Any, params: OptimizeParams = OptimizeParams(), mode:
         fixed: ``(n_outer,)`` or ``(n,)`` anchored vertices; default: the design's ``fixed`` if
             it has one, else the outer vertices no target moves.
         targets: replace the design's targets (same shapes).
+        stretch_limit: the strength penalty's allowed stretches (None: none, the paper's
+            objective); :func:`pneu_ros.optimize.strength.stretch_limit` makes it of a palette.
     """
     mesh = design.mesh
     kind = np.asarray(design.tet_kind)
@@ -403,7 +410,7 @@ def design_problem(design: Any, params: OptimizeParams = OptimizeParams(), mode:
     return DesignProblem(mesh=mesh, chamber_faces=tuple(np.asarray(f, dtype=np.int64) for f in design.chamber_faces),
                          outer_faces=np.asarray(design.outer_faces, dtype=np.int64), targets=targets, fixed=fixed,
                          materials=materials, target_names=tuple(design.target_names),
-                         chamber_names=tuple(design.chamber_names))
+                         chamber_names=tuple(design.chamber_names), stretch_limit=stretch_limit)
 
 
 def optimize_design(design: Any, params: OptimizeParams = OptimizeParams(), fem_params: FemParams = FemParams(),

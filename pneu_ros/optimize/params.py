@@ -62,6 +62,11 @@ class OptimizeParams:
             every other unknown re-optimized.
         safety_factor: the factor the strength report asks between each material's limits
             (elongation and tensile strength at break) and the largest stretch and stress.
+        strength_limit: penalize, in the objective, every tet stretched beyond what its
+            material's limits allow at ``safety_factor`` (:class:`pneu_ros.optimize.strength.StretchLimit`);
+            False: the paper's objective, strength only reported.
+        strength_weight: w of that penalty, Σ_tets w (v/V) (u - 1)² over tets using u > 1 of
+            their allowed strain (v/V the tet's share of the volume).
         trial_newton_tolerance: relative force residual at which a trial step's warm-started
             equilibrium counts as solved (looser than fem.newton_tolerance: a trial only has to
             be accurate enough to compare objectives; the final state is re-solved tightly).
@@ -97,6 +102,8 @@ class OptimizeParams:
     palette_iterations: int = 5
     palette_rounding: str = "nearest"
     safety_factor: float = 2.0
+    strength_limit: bool = True
+    strength_weight: float = 1.0
 
     def __post_init__(self) -> None:
         if not 0 < self.youngs_modulus_soft < self.youngs_modulus_stiff:
@@ -119,4 +126,4 @@ class OptimizeParams:
                      positive=("relative_decrease_tolerance", "gradient_tolerance", "initial_damping",
                                "max_logit_step", "damping_floor", "max_pressure_step", "logit_bound",
                                "trial_newton_tolerance", "safety_factor"),
-                     non_negative=("alpha", "probe_pressure", "max_pressure"))
+                     non_negative=("alpha", "probe_pressure", "max_pressure", "strength_weight"))

@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import scipy.sparse as sp
@@ -52,10 +52,14 @@ from ..fem.equilibrium import EquilibriumResult, EquilibriumSolver, uninverted_p
 from ..fem.linear_solvers import NotPositiveDefiniteError, SparseSPDSolver
 from ..fem.params import FemParams
 from ..fem.pneumatic import chamber_volume_gradient
+from ..fem.stress import largest_stretch_gradient, principal_stretches
 from ..mesh.tetmesh import TetMesh
 from .materials import MaterialMap
 from .metrics import bbox_diagonal, hausdorff_distance, vertex_areas
 from .params import OptimizeParams
+
+if TYPE_CHECKING:
+    from .strength import StretchLimit
 
 # Columns of the block right-hand side solved at once; bounds the dense block's memory.
 BLOCK_COLUMNS = 512
@@ -73,6 +77,8 @@ class DesignProblem:
         fixed: ``(n,) bool`` anchored vertices (held at rest), or None / all False: floating.
         materials: the material variables.
         target_names, chamber_names: names for output.
+        stretch_limit: each tet's allowed stretch (:class:`pneu_ros.optimize.strength.StretchLimit`),
+            which the objective penalizes beyond; None: no strength term (the paper).
     """
 
     mesh: TetMesh
@@ -83,6 +89,7 @@ class DesignProblem:
     materials: MaterialMap
     target_names: tuple[str, ...] = ()
     chamber_names: tuple[str, ...] = ()
+    stretch_limit: StretchLimit | None = None
 
     def __post_init__(self) -> None:
         if not self.targets:
@@ -214,6 +221,9 @@ class PneumaticObjective:
         position = np.full(3 * mesh.n_vertices, -1, dtype=np.int64)
         position[free] = np.arange(len(free))
         self.free = free
+        self.free_position = position
+        self.stretch_limit = problem.stretch_limit
+        self.n_match = 3 * self.n_outer + 1  # rows of a target's residual before the strength rows
         self.boundary_position = position[: 3 * self.n_outer]  # free index of each outer dof, -1 if fixed
         self.boundary_free = self.boundary_position >= 0
         # The Jacobian's factorizations read one triangle: assemble the upper one only.
@@ -332,21 +342,68 @@ class PneumaticObjective:
 
     # --- objective ----------------------------------------------------------------------------
     def residuals(self, state: State) -> list[NDArray[np.float64]]:
-        """Per target, ``(3*n_outer + 1,)``: weighted position errors / L, then sqrt(α)·Ẽ."""
+        """Per target, ``(3*n_outer + 1 + a,)``: weighted position errors / L, then sqrt(α)·Ẽ, then
+        the strength rows of its a over-stretched tets (:meth:`strength_rows`; none without a limit)."""
         out = []
         for j, target in enumerate(self.problem.targets):
             error = (self.outer_positions(state, j) - target) / self.length
             match = (self.sqrt_weights[:, None] * error).ravel()
             energy = np.sqrt(self.params.alpha) * state.equilibria[j].energy / self.energy_scale
-            out.append(np.concatenate([match, [energy]]))
+            out.append(np.concatenate([match, [energy], self.strength_rows(state, j)[1]]))
         return out
 
-    def objective_terms(self, state: State) -> tuple[float, float]:
-        """``(Σ W̃_match, α Σ Ẽ²)`` at ``state``."""
+    def objective_terms(self, state: State) -> tuple[float, float, float]:
+        """``(Σ W̃_match, α Σ Ẽ², the strength term)`` at ``state``."""
         residuals = self.residuals(state)
-        match = float(sum(r[:-1] @ r[:-1] for r in residuals))
-        energy = float(sum(r[-1] ** 2 for r in residuals))
-        return match, energy
+        n = self.n_match
+        match = float(sum(r[: n - 1] @ r[: n - 1] for r in residuals))
+        energy = float(sum(r[n - 1] ** 2 for r in residuals))
+        strength = float(sum(r[n:] @ r[n:] for r in residuals))
+        return match, energy, strength
+
+    def strength_rows(self, state: State, j: int, derivatives: bool = False,
+                      tets: NDArray[np.int64] | None = None
+                      ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64] | None,
+                                 sp.csr_matrix | None]:
+        """Target j's strength residuals: ``(tets (a,), r (a,), ∂r/∂x (a, 12) or None, ∂r/∂t (a, G) or None)``.
+
+        A tet whose largest principal stretch λ uses more than its allowed strain λ_allow - 1
+        (``problem.stretch_limit``) gives the row r = sqrt(w v / V) (u - 1), u = (λ - 1) /
+        (λ_allow - 1), with w ``params.strength_weight`` and v / V its share of the volume: a
+        volume-weighted hinge, so one over-stretched tet at a stiff-soft corner (a stress
+        singularity of the mesh, not of the object) weighs what its volume does. ∂r/∂x is per
+        corner dof of the tet (corner-major, xyz-minor); ∂r/∂t is the limit's own dependence on
+        the groups' moduli. ``tets`` evaluates these tets' rows instead, over-stretched or not
+        (for finite-difference checks across the hinge's active set).
+        """
+        empty = np.zeros(0, dtype=np.int64)
+        if self.stretch_limit is None or self.params.strength_weight <= 0:
+            return empty, np.zeros(0), (np.zeros((0, 12)) if derivatives else None), (
+                sp.csr_matrix((0, self.n_groups)) if derivatives else None)
+        model = state.model
+        x = state.equilibria[j].x
+        modulus = model.youngs_modulus
+        allowed, slope = self.stretch_limit.allowed(modulus)
+        deformation = model.deformation_gradients(x)
+        stretch = principal_stretches(deformation)[:, -1]
+        strain_allowed = allowed - 1.0
+        with np.errstate(invalid="ignore", divide="ignore"):
+            used = np.where(np.isfinite(allowed), (stretch - 1.0) / strain_allowed, 0.0)
+        tets = np.flatnonzero(used > 1.0) if tets is None else np.asarray(tets, dtype=np.int64)
+        volumes = model.rest_volumes
+        scale = np.sqrt(self.params.strength_weight * volumes[tets] / float(volumes.sum()))
+        residual = scale * (used[tets] - 1.0)
+        if not derivatives:
+            return tets, residual, None, None
+        _, gradient = largest_stretch_gradient(deformation[tets], model.rest_inverse[tets])
+        d_x = (scale / strain_allowed[tets])[:, None] * gradient.reshape(len(tets), 12)
+        if self.n_groups:
+            d_modulus, _ = self.problem.materials.tet_derivatives(state.logits)
+            d_log_modulus = -scale * (stretch[tets] - 1.0) / strain_allowed[tets] ** 2 * slope[tets] / modulus[tets]
+            d_t = sp.csr_matrix(sp.diags(d_log_modulus) @ d_modulus[tets])
+        else:
+            d_t = sp.csr_matrix((len(tets), 0))
+        return tets, residual, d_x, d_t
 
     def objective(self, state: State) -> float:
         return float(sum(r @ r for r in self.residuals(state)))
@@ -397,11 +454,15 @@ class PneumaticObjective:
 
     def target_jacobian(self, j: int, state: State, factor: Factorization,
                         rhs: RightHandSides) -> NDArray[np.float64]:
-        """Target j's residual Jacobian ``(3*n_outer + 1, n_local)`` over :meth:`columns`."""
+        """Target j's residual Jacobian ``(3*n_outer + 1 + a, n_local)`` over :meth:`columns`."""
         material, pressure = rhs.material, rhs.pressure
         x = state.equilibria[j].x
         n_sens = self.n_groups + self.n_chambers
-        jac = np.zeros((3 * self.n_outer + 1, self.n_local))
+        tets, _, strength_dx, strength_dt = self.strength_rows(state, j, derivatives=True)
+        assert strength_dx is not None and strength_dt is not None
+        n = self.n_match
+        jac = np.zeros((n + len(tets), self.n_local))
+        corner_free = self.free_position[state.model.dofs[tets]]  # -1: a fixed dof, whose sensitivity is 0
         rotation = state.rotations[j]
         elastic_gradient = state.model.gradient(x)[self.free]
         rows = self.boundary_position[self.boundary_free]
@@ -421,20 +482,25 @@ class PneumaticObjective:
             outer[self.boundary_free] = sensitivity[rows] * row_weight[:, None]
             # The rigid placement rotates the sensitivities with the shape.
             outer = np.einsum("ik,vkc->vic", rotation, outer.reshape(self.n_outer, 3, -1)).reshape(3 * self.n_outer, -1)
-            jac[:-1, start:stop] = outer
-            jac[-1, start:stop] = energy_factor * (elastic_gradient @ sensitivity)
+            jac[: n - 1, start:stop] = outer
+            jac[n - 1, start:stop] = energy_factor * (elastic_gradient @ sensitivity)
+            if len(tets):
+                corner_sensitivity = np.where((corner_free >= 0)[:, :, None], sensitivity[corner_free], 0.0)
+                jac[n:, start:stop] = np.einsum("ak,akc->ac", strength_dx, corner_sensitivity)
         if self.n_groups:
-            jac[-1, : self.n_groups] += energy_factor * rhs.energy
+            jac[n - 1, : self.n_groups] += energy_factor * rhs.energy
+            if len(tets):
+                jac[n:, : self.n_groups] += strength_dt.toarray()
         if self.n_rigid:
             z = (x[: self.n_outer] - self.centre) @ rotation.T
             weight = self.sqrt_weights[:, None] / self.length
             for k in range(3):
                 axis = np.zeros(3)
                 axis[k] = 1.0
-                jac[:-1, n_sens + k] = (weight * np.cross(axis, z)).ravel()
+                jac[: n - 1, n_sens + k] = (weight * np.cross(axis, z)).ravel()
                 shift = np.zeros((self.n_outer, 3))
                 shift[:, k] = self.length
-                jac[:-1, n_sens + 3 + k] = (weight * shift).ravel()
+                jac[: n - 1, n_sens + 3 + k] = (weight * shift).ravel()
         return jac
 
     def linearize(self, state: State) -> tuple[Linearization, list[NDArray[np.float64]]]:

@@ -241,3 +241,96 @@ def design_strength(problem: Any, result: Any, palette: Palette, safety_factor: 
     material = palette.nearest(result.tet_modulus) if tet_material is None else tet_material
     names = list(problem.target_names) or [f"target_{j}" for j in range(len(problem.targets))]
     return assess_strength(model, result.equilibrium_positions, names, material, palette, safety_factor)
+
+
+# --- the limit the optimizer keeps ---------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class StretchLimit:
+    """Each tet's allowed largest principal stretch, as a smooth function of its Young's modulus.
+
+    The optimizer (``optimize.strength_limit``) keeps one measure per tet, the largest principal
+    stretch λ, below an allowed stretch that folds both data-sheet limits of the material, each
+    divided by the safety factor s:
+
+    * elongation at break ε: λ_ε = 1 + ε / s;
+    * tensile strength S: λ_σ, where a uniaxial pull of the incompressible neo-Hookean solid
+      reaches S / s: μ (λ² - 1/λ) = S / s with μ = E / 3.
+
+    λ_allow = min(λ_ε, λ_σ). A group's E lies between palette entries while the design is
+    continuous: log ε and log S are interpolated piecewise linearly in log E over the palette
+    entries whose limit is known (beyond the ends, the end's value), so λ_allow has a derivative
+    in E. The strength report (:func:`assess_strength`) still checks the simulated Cauchy stress
+    itself; the equivalent stretch is what the optimizer can differentiate cheaply.
+
+    Attributes:
+        safety_factor: s (> 0).
+        elongation_moduli, log_elongation: ``(k,)`` log E (Pa) and log ε of the entries with a
+            known elongation at break, E ascending (empty: not limited).
+        strength_moduli, log_strength: the same for the tensile strength (Pa).
+    """
+
+    safety_factor: float
+    elongation_moduli: NDArray[np.float64]
+    log_elongation: NDArray[np.float64]
+    strength_moduli: NDArray[np.float64]
+    log_strength: NDArray[np.float64]
+
+    def allowed(self, youngs_modulus: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(λ_allow (m,), dλ_allow/d(log E) (m,))`` for moduli ``(m,)`` Pa (inf, 0 where unlimited)."""
+        log_modulus = np.log(np.asarray(youngs_modulus, dtype=np.float64))
+        limit = np.full(log_modulus.shape, np.inf)
+        slope = np.zeros(log_modulus.shape)
+        if len(self.elongation_moduli):
+            log_e, d_log_e = _interpolate(self.elongation_moduli, self.log_elongation, log_modulus)
+            strain = np.exp(log_e) / self.safety_factor
+            limit, slope = 1.0 + strain, strain * d_log_e
+        if len(self.strength_moduli):
+            log_s, d_log_s = _interpolate(self.strength_moduli, self.log_strength, log_modulus)
+            # a = σ_allow / μ; λ³ - a λ - 1 = 0 has one root above 1. Newton from 1 + a/3, where the
+            # cubic is positive (a³/27) and convex, falls monotonically onto it.
+            a = 3.0 * np.exp(log_s - log_modulus) / self.safety_factor
+            root = 1.0 + a / 3.0
+            for _ in range(60):
+                change = (root**3 - a * root - 1.0) / (3.0 * root**2 - a)
+                root = root - change
+                if float(np.max(np.abs(change), initial=0.0)) < 1e-14:
+                    break
+            d_root = root / (3.0 * root**2 - a) * a * (d_log_s - 1.0)
+            smaller = root < limit
+            limit = np.where(smaller, root, limit)
+            slope = np.where(smaller, d_root, slope)
+        return limit, slope
+
+
+def _interpolate(knots: NDArray[np.float64], values: NDArray[np.float64], at: NDArray[np.float64]
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Piecewise-linear interpolation of ``values`` over ascending ``knots`` at ``at``, held
+    constant beyond the ends, and its slope."""
+    if len(knots) == 1:
+        return np.full(at.shape, values[0]), np.zeros(at.shape)
+    segment = np.clip(np.searchsorted(knots, at) - 1, 0, len(knots) - 2)
+    slopes = np.diff(values) / np.diff(knots)
+    inside = (at > knots[0]) & (at < knots[-1])
+    return np.interp(at, knots, values), np.where(inside, slopes[segment], 0.0)
+
+
+def stretch_limit(palette: Palette, safety_factor: float) -> StretchLimit:
+    """The :class:`StretchLimit` of a palette's data-sheet limits at ``safety_factor``."""
+    if not safety_factor > 0:
+        raise InputError(f"optimize.safety_factor: must be > 0, got {safety_factor}")
+    entries = sorted(palette.materials, key=lambda m: m.youngs_modulus)
+
+    def known(attribute: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        rows = [(np.log(m.youngs_modulus), np.log(getattr(m, attribute))) for m in entries
+                if getattr(m, attribute) > 0]
+        # Two entries of one modulus would make a zero-length segment: keep the weaker.
+        unique: dict[float, float] = {}
+        for log_modulus, log_value in rows:
+            unique[log_modulus] = min(log_value, unique.get(log_modulus, np.inf))
+        knots = np.array(sorted(unique), dtype=np.float64)
+        return knots, np.array([unique[k] for k in knots], dtype=np.float64)
+
+    elongation_moduli, log_elongation = known("elongation_at_break")
+    strength_moduli, log_strength = known("tensile_strength")
+    return StretchLimit(float(safety_factor), elongation_moduli, log_elongation, strength_moduli, log_strength)

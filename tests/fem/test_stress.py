@@ -7,8 +7,9 @@ import pytest
 from scipy.optimize import brentq
 
 from pneu_ros.fem import ElasticModel, lame_parameters
-from pneu_ros.fem.stress import largest_stretch_and_stress, principal_stretches
+from pneu_ros.fem.stress import largest_stretch_and_stress, largest_stretch_gradient, principal_stretches
 from pneu_ros.mesh import cylinder_surface, tetrahedralize
+from pneu_ros.mesh.tetmesh import edge_matrices, tet_deformation_gradients
 
 E, NU, STRETCH = 1.0e6, 0.49, 1.5
 
@@ -40,3 +41,25 @@ def test_uniaxial_tension_matches_the_hand_computed_stress(element: str) -> None
     stretch, largest = largest_stretch_and_stress(model, x)
     np.testing.assert_allclose(stretch, STRETCH, rtol=1e-12)
     np.testing.assert_allclose(largest, sigma_11, rtol=1e-9)
+
+
+def test_the_largest_stretchs_gradient_matches_finite_differences() -> None:
+    rng = np.random.default_rng(3)
+    rest = rng.normal(size=(8, 3))
+    tets = np.array([[0, 1, 2, 3], [4, 5, 6, 7]])
+    rest[tets[:, 1:]] += 2.0 * np.eye(3)  # well-shaped, positively oriented tets
+    inverse = np.linalg.inv(edge_matrices(rest, tets))
+    x = rest @ np.array([[1.3, 0.2, 0.0], [0.0, 0.9, 0.1], [0.1, 0.0, 1.1]]) + 0.05 * rng.normal(size=rest.shape)
+    stretch, gradient = largest_stretch_gradient(tet_deformation_gradients(rest, x, tets, inverse), inverse)
+    assert np.allclose(stretch, principal_stretches(tet_deformation_gradients(rest, x, tets, inverse))[:, -1])
+    h = 1e-7
+    for t, tet in enumerate(tets):
+        for corner in range(4):
+            for axis in range(3):
+                plus, minus = x.copy(), x.copy()
+                plus[tet[corner], axis] += h
+                minus[tet[corner], axis] -= h
+                numeric = (largest_stretch_gradient(tet_deformation_gradients(rest, plus, tets, inverse), inverse)[0][t]
+                           - largest_stretch_gradient(tet_deformation_gradients(rest, minus, tets, inverse),
+                                                      inverse)[0][t]) / (2 * h)
+                assert numeric == pytest.approx(gradient[t, corner, axis], rel=1e-6, abs=1e-9)

@@ -150,3 +150,15 @@ def test_headlines_name_the_targets_the_supply_holds_back() -> None:
     content["optimization"] = {"max_pressure": 0.0}
     assert design_headlines(content) == ["supply: highest pressure 150.0 kPa gauge, no supply bound "
                                          "(optimize.max_pressure 0)"]
+
+
+def test_headlines_say_when_the_strength_limit_holds_the_design_back() -> None:
+    from pneu_ros.optimize.bundle import design_headlines
+
+    content = {"pressures": [[150e3]], "optimization": {"max_pressure": 0.0, "strength_limit": True,
+                                                        "objective": 1e-4, "strength_term": 3e-5}}
+    assert design_headlines(content)[-1].startswith("strength: the limit holds the design back (30 % of the objective")
+    content["optimization"]["strength_term"] = 1e-8  # a few tets graze their limit
+    assert len(design_headlines(content)) == 1
+    content["optimization"] |= {"strength_term": 3e-5, "strength_limit": False}
+    assert len(design_headlines(content)) == 1

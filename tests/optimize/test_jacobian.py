@@ -7,7 +7,9 @@ import pytest
 
 from pneu_ros.fem.params import FemParams
 from pneu_ros.optimize import OptimizeParams, design_problem
+from pneu_ros.optimize.palette import load_palette
 from pneu_ros.optimize.problem import PneumaticObjective
+from pneu_ros.optimize.strength import stretch_limit
 
 
 @pytest.mark.parametrize("anchored", [True, False], ids=["anchored", "floating"])
@@ -58,3 +60,34 @@ def test_the_reused_newton_factorization_gives_the_gauss_newton_model(small_desi
     gradient = exact.T @ r
     assert np.linalg.norm(linearization.gradient - gradient) <= 1e-4 * np.linalg.norm(gradient)
     assert np.linalg.norm(linearization.hessian - exact.T @ exact) <= 1e-4 * np.linalg.norm(exact.T @ exact)
+
+
+def test_the_strength_rows_match_finite_differences(small_design) -> None:
+    """The strength penalty's rows (stretch through the equilibrium, and the allowed stretch's own
+    dependence on the moduli) against central differences, on the base state's over-stretched tets."""
+    design, fixed = small_design
+    params = OptimizeParams(strength_weight=1.0)
+    # A factor of 20 makes a handful of tets over-stretched at 0.1 E_soft.
+    problem = design_problem(design, params, fixed=fixed, stretch_limit=stretch_limit(load_palette(), 20.0))
+    objective = PneumaticObjective(problem, params, FemParams(newton_tolerance=1e-10))
+    rng = np.random.default_rng(1)
+    state = objective.solve_state(rng.normal(size=objective.n_groups), np.full((1, 1), 0.1), np.eye(3)[None],
+                                  np.zeros((1, 3)))
+    assert state is not None
+    tets, residual, _, _ = objective.strength_rows(state, 0)
+    assert len(tets) > 0 and np.all(residual > 0)
+    jacobian = objective.jacobian(state)[objective.n_match:]
+    assert jacobian.shape[0] == len(tets)
+    h = 1e-5
+    numeric = np.zeros_like(jacobian)
+    for column in range(objective.n_unknowns):
+        step = np.zeros(objective.n_unknowns)
+        step[column] = h
+        plus, minus = objective.retract(state, step), objective.retract(state, -step)
+        assert plus is not None and minus is not None
+        numeric[:, column] = (objective.strength_rows(plus, 0, tets=tets)[1]
+                              - objective.strength_rows(minus, 0, tets=tets)[1]) / (2 * h)
+    # Materials and the pressure both move the stretch.
+    assert np.all(np.linalg.norm(numeric[:, : objective.n_groups + 1], axis=0) > 0)
+    error = np.linalg.norm(jacobian - numeric) / np.linalg.norm(numeric)
+    assert error <= 1e-5

@@ -3,10 +3,13 @@
 import dataclasses
 
 import numpy as np
+import pytest
 
 from pneu_ros.optimize import OptimizeParams, design_problem, optimize_problem
-from pneu_ros.optimize.materials import sigmoid
+from pneu_ros.optimize.materials import logit, sigmoid
+from pneu_ros.optimize.palette import load_palette
 from pneu_ros.optimize.problem import PneumaticObjective
+from pneu_ros.optimize.strength import stretch_limit
 
 
 def _known_target_problem(small_design, params: OptimizeParams):
@@ -83,3 +86,31 @@ def test_two_targets_of_a_known_two_chamber_design_are_recovered_to_1e_3(small_t
     # Each target is reached by inflating its own chamber.
     pressures = result.pressures / params.youngs_modulus_soft
     assert pressures[0, 0] > 4 * pressures[0, 1] and pressures[1, 1] > 4 * pressures[1, 0], pressures
+
+
+def test_the_strength_limit_trades_accuracy_for_a_design_within_the_limits(small_design) -> None:
+    """The known design stretches 7 tets beyond the palette's limits at a safety factor of 4; with
+    the penalty on, the optimizer gives up some accuracy (a lower pressure) to keep them within."""
+    params = OptimizeParams(max_iterations=30, hausdorff_samples=4000)
+    problem, _, true_pressure = _known_target_problem(small_design, params)
+    limited = dataclasses.replace(problem, stretch_limit=stretch_limit(load_palette(), 4.0))
+    judge = PneumaticObjective(limited, params)
+
+    def over_limit(result) -> tuple[float, float]:  # (strength term, over-stretched share of the volume)
+        state = judge.solve_state(logit(result.beta), result.pressures / judge.pressure_scale, np.eye(3)[None],
+                                  np.zeros((1, 3)))
+        assert state is not None
+        tets, residual, _, _ = judge.strength_rows(state, 0)
+        volumes = state.model.rest_volumes
+        return float(residual @ residual), float(volumes[tets].sum() / volumes.sum())
+
+    free = optimize_problem(problem, params, quiet=True)
+    within = optimize_problem(limited, params, quiet=True)
+    free_term, free_share = over_limit(free)
+    within_term, within_share = over_limit(within)
+    assert free.hausdorff[0] <= 1e-3 and free_term > 0 and free_share > 1e-3
+    assert within.strength_term == pytest.approx(within_term, rel=1e-3)
+    assert within_term <= 1e-2 * free_term and within_share <= 0.25 * free_share
+    assert within.pressures[0, 0] < 0.9 * true_pressure
+    # The trade: still far better than the rest shape, but not the unlimited design's match.
+    assert free.hausdorff[0] < within.hausdorff[0] < 0.5 * within.log[0]["hausdorff"][0]

@@ -20,7 +20,9 @@ def test_a_twisted_bar_with_rigid_end_caps_leaves_the_rest_shape(tmp_path) -> No
     shape = SHAPES["quad-bar"]()
     rest_path, target_paths = shape.write(tmp_path / "input")
     rest, faces, targets, names = read_design_inputs(rest_path, target_paths, units=shape.units)
-    config = load_design_config(overrides=["optimize.max_pressure=0", "optimize.max_iterations=6",
+    # The paper's objective (no strength term; with it the twisted bar's 12 % expansion is held back).
+    config = load_design_config(overrides=["optimize.max_pressure=0", "optimize.strength_limit=false",
+                                           "optimize.max_iterations=6",
                                            "optimize.palette_aware=false", "optimize.hausdorff_samples=2000"])
     content = run_design_pipeline(rest, faces, targets, names, tmp_path / "design", config, quiet=True)
     log = json.loads((tmp_path / "design" / "optimization_log.json").read_text())

@@ -16,7 +16,7 @@ from pneu_ros.errors import InputError
 from pneu_ros.fem import ElasticModel
 from pneu_ros.mesh import cylinder_surface, tetrahedralize
 from pneu_ros.optimize.palette import load_palette
-from pneu_ros.optimize.strength import assess_strength, draw_strength
+from pneu_ros.optimize.strength import assess_strength, draw_strength, stretch_limit
 
 
 @pytest.fixture(scope="module")
@@ -87,3 +87,33 @@ def test_the_bulk_figures_leave_out_a_local_peak(stretched) -> None:
     entry = assess_strength(model, [x], ["pulled"], tet_material, load_palette()).entries[0]
     assert entry.bulk_stretch == pytest.approx(STRETCH, rel=1e-9)
     assert entry.bulk_stress == pytest.approx(sigma_11, rel=1e-9)
+
+
+def test_the_allowed_stretch_is_the_hand_computed_uniaxial_limit_and_has_its_derivative() -> None:
+    palette = load_palette()
+    limit = stretch_limit(palette, 2.0)
+    by_name = {m.name: m for m in palette.materials}
+    moduli = np.array([m.youngs_modulus for m in palette.materials])
+    allowed, _ = limit.allowed(moduli)
+    for entry, stretch in zip(palette.materials, allowed, strict=True):
+        by_elongation = 1.0 + entry.elongation_at_break / 2.0
+        # The stretch at which an incompressible neo-Hookean pull reaches half the strength.
+        stress = entry.youngs_modulus / 3.0 * (stretch**2 - 1.0 / stretch)
+        assert stretch <= by_elongation + 1e-12 and stress <= entry.tensile_strength / 2.0 * (1 + 1e-9)
+        assert stretch == pytest.approx(by_elongation, rel=1e-12) or stress == pytest.approx(
+            entry.tensile_strength / 2.0, rel=1e-9)
+    # TangoPlus (1 MPa, 200 %) tears by stress first: 0.5 MPa at a stretch of 1.471, not 2.
+    tango = limit.allowed(np.array([by_name["TangoPlus"].youngs_modulus]))[0][0]
+    assert tango == pytest.approx(1.4713, abs=1e-4)
+    # Between the entries the limit moves smoothly with log E: its slope is the derivative.
+    moduli = np.geomspace(0.8e6, 3e9, 60)
+    _, slope = limit.allowed(moduli)
+    h = 1e-6
+    numeric = (limit.allowed(moduli * np.exp(h))[0] - limit.allowed(moduli * np.exp(-h))[0]) / (2 * h)
+    assert np.max(np.abs(numeric - slope)) <= 1e-6 * max(1.0, float(np.max(np.abs(slope))))
+    # Unknown limits (0) do not limit.
+    unknown = dataclasses.replace(palette, materials=tuple(
+        dataclasses.replace(m, tensile_strength=0.0, elongation_at_break=0.0) for m in palette.materials))
+    assert np.all(np.isinf(stretch_limit(unknown, 2.0).allowed(moduli)[0]))
+    with pytest.raises(InputError, match="safety_factor"):
+        stretch_limit(palette, -1.0)
