@@ -17,9 +17,10 @@
 # Strength (issue 17): tensile_strength (Pa) and elongation_at_break (a fraction: 2.0 is 200 %)
 # are APPROXIMATE figures of a tensile test to break, from the data-sheet ranges named in each
 # strength_note; the blends' figures vary with the printer and the print orientation. The
-# strength report compares them with the simulated largest principal Cauchy stress and stretch
-# (Cauchy stress is at least the data sheet's nominal stress in tension, so the comparison is
-# conservative). Measure your own printer's parts and edit; 0 means unknown (not checked).
+# strength report compares the elongation with the simulated largest principal stretch, and the
+# true stress at break, tensile_strength x (1 + elongation_at_break) (a data sheet's strength is
+# force over the original section, which a pull by 3 shrinks to a third), with the largest
+# principal Cauchy stress. Measure your own printer's parts and edit; 0 means unknown (not checked).
 #
 # Units: youngs_modulus in Pa; shore is a label only. Order: softest first. `role` marks the
 # two base materials (exactly one soft_base and one rigid_base). `color` is RGB 0..1 for the

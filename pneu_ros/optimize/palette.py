@@ -52,6 +52,18 @@ class Material:
     elongation_at_break: float = 0.0
     strength_note: str = ""
 
+    @property
+    def true_stress_at_break(self) -> float:
+        """The Cauchy (true) stress at break, Pa (0: unknown).
+
+        A data sheet's tensile strength is nominal: force over the specimen's original section
+        (ASTM D412, ISO 37). An elastomer pulled by λ keeps its volume, so its section shrinks by
+        λ and the true stress at break is the strength times λ_break = 1 + elongation at break
+        (TangoPlus: 1 MPa at 200 %, 3 MPa true). With the elongation unknown, the nominal figure
+        stands in (smaller, so on the safe side).
+        """
+        return self.tensile_strength * (1.0 + self.elongation_at_break)
+
 
 @dataclasses.dataclass(frozen=True)
 class Palette:

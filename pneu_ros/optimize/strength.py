@@ -5,12 +5,14 @@ and the tet with the largest principal Cauchy stress, and the safety factors the
 
 * stretch: (elongation at break) / (λ_max - 1), the strain the material takes to break over
   the strain it sees (λ_max <= 1, nothing stretched: infinite);
-* stress: (tensile strength) / σ_max (σ_max <= 0, nothing in tension: infinite).
+* stress: (true stress at break) / σ_max (σ_max <= 0, nothing in tension: infinite), the true
+  stress at break being the data sheet's nominal tensile strength times the stretch at break
+  (:attr:`pneu_ros.optimize.palette.Material.true_stress_at_break`): Cauchy stress against
+  Cauchy stress.
 
 A material passes when both factors reach the required safety factor (``optimize.safety_factor``,
 2 by default). The limits are the palette's approximate data-sheet figures
-(``config/materials.yaml``); a limit of 0 is unknown and not checked. Cauchy (true) stress is at
-least the nominal stress a tensile test reports, so comparing the two errs on the safe side.
+(``config/materials.yaml``); a limit of 0 is unknown and not checked.
 """
 
 from __future__ import annotations
@@ -38,7 +40,8 @@ class MaterialStrength:
         stretch: the largest principal stretch (1: unstretched); ``stretch_tet`` its tet and
             ``stretch_position`` that tet's rest centroid, m.
         stress: the largest principal Cauchy stress, Pa; ``stress_tet``, ``stress_position`` likewise.
-        elongation_at_break, tensile_strength: the material's limits (0: unknown).
+        elongation_at_break, tensile_strength: the material's data-sheet limits (0: unknown);
+            ``true_stress_at_break`` the Cauchy stress at break the stress factor divides.
         stretch_factor, stress_factor: the safety factors left (inf: unloaded or limit unknown).
         bulk_stretch, bulk_stress: the values all but ``BULK_SHARE`` (0.1 %) of the material's
             volume stay below: at a stiff-soft corner the largest values are a stress
@@ -62,6 +65,7 @@ class MaterialStrength:
     stress_factor: float
     bulk_stretch: float = float("nan")
     bulk_stress: float = float("nan")
+    true_stress_at_break: float = 0.0
 
     @property
     def factor(self) -> float:
@@ -130,7 +134,7 @@ def _factor_text(value: float) -> str:
 
 def _describe(entry: MaterialStrength, which: str) -> str:
     if which == "stress":
-        return f"{entry.stress / 1e3:.0f} kPa of {entry.tensile_strength / 1e3:.0f} kPa"
+        return f"{entry.stress / 1e3:.0f} kPa of {entry.true_stress_at_break / 1e3:.0f} kPa at break"
     return f"{100 * (entry.stretch - 1):.0f} % of {100 * entry.elongation_at_break:.0f} %"
 
 
@@ -188,8 +192,9 @@ def assess_strength(model: Any, positions: Sequence[ArrayLike], target_names: Se
                 stress=float(stress[i_stress]), stress_tet=i_stress,
                 stress_position=_point(centroids[i_stress]),
                 elongation_at_break=entry.elongation_at_break, tensile_strength=entry.tensile_strength,
+                true_stress_at_break=entry.true_stress_at_break,
                 stretch_factor=_safety(entry.elongation_at_break, float(stretch[i_stretch]) - 1.0),
-                stress_factor=_safety(entry.tensile_strength, float(stress[i_stress])),
+                stress_factor=_safety(entry.true_stress_at_break, float(stress[i_stress])),
                 bulk_stretch=_bulk(stretch[tets], volumes[tets]), bulk_stress=_bulk(stress[tets], volumes[tets])))
     return StrengthReport(safety_factor=float(safety_factor), entries=tuple(entries))
 
@@ -254,8 +259,10 @@ class StretchLimit:
     divided by the safety factor s:
 
     * elongation at break ε: λ_ε = 1 + ε / s;
-    * tensile strength S: λ_σ, where a uniaxial pull of the incompressible neo-Hookean solid
-      reaches S / s: μ (λ² - 1/λ) = S / s with μ = E / 3.
+    * true stress at break S (the data sheet's strength times the stretch at break): λ_σ, where a
+      uniaxial pull of the incompressible neo-Hookean solid reaches the Cauchy stress S / s:
+      μ (λ² - 1/λ) = S / s with μ = E / 3. (TangoPlus at E 1.01 MPa reaches its 3 MPa at λ = 2.99,
+      its data sheet's 200 %: the model's two limits agree at break.)
 
     λ_allow = min(λ_ε, λ_σ). A group's E lies between palette entries while the design is
     continuous: log ε and log S are interpolated piecewise linearly in log E over the palette
@@ -267,7 +274,7 @@ class StretchLimit:
         safety_factor: s (> 0).
         elongation_moduli, log_elongation: ``(k,)`` log E (Pa) and log ε of the entries with a
             known elongation at break, E ascending (empty: not limited).
-        strength_moduli, log_strength: the same for the tensile strength (Pa).
+        strength_moduli, log_strength: the same for the true stress at break (Pa).
     """
 
     safety_factor: float
@@ -332,5 +339,5 @@ def stretch_limit(palette: Palette, safety_factor: float) -> StretchLimit:
         return knots, np.array([unique[k] for k in knots], dtype=np.float64)
 
     elongation_moduli, log_elongation = known("elongation_at_break")
-    strength_moduli, log_strength = known("tensile_strength")
+    strength_moduli, log_strength = known("true_stress_at_break")
     return StretchLimit(float(safety_factor), elongation_moduli, log_elongation, strength_moduli, log_strength)

@@ -67,8 +67,8 @@ def test_the_strength_rows_match_finite_differences(small_design) -> None:
     dependence on the moduli) against central differences, on the base state's over-stretched tets."""
     design, fixed = small_design
     params = OptimizeParams(strength_weight=1.0)
-    # A factor of 20 makes a handful of tets over-stretched at 0.1 E_soft.
-    problem = design_problem(design, params, fixed=fixed, stretch_limit=stretch_limit(load_palette(), 20.0))
+    # A factor of 60 makes 20 tets over-stretched at 0.1 E_soft.
+    problem = design_problem(design, params, fixed=fixed, stretch_limit=stretch_limit(load_palette(), 60.0))
     objective = PneumaticObjective(problem, params, FemParams(newton_tolerance=1e-10))
     rng = np.random.default_rng(1)
     state = objective.solve_state(rng.normal(size=objective.n_groups), np.full((1, 1), 0.1), np.eye(3)[None],

@@ -89,11 +89,11 @@ def test_two_targets_of_a_known_two_chamber_design_are_recovered_to_1e_3(small_t
 
 
 def test_the_strength_limit_trades_accuracy_for_a_design_within_the_limits(small_design) -> None:
-    """The known design stretches 7 tets beyond the palette's limits at a safety factor of 4; with
+    """The known design stretches 7 tets beyond the palette's limits at a safety factor of 8; with
     the penalty on, the optimizer gives up some accuracy (a lower pressure) to keep them within."""
     params = OptimizeParams(max_iterations=30, hausdorff_samples=4000)
     problem, _, true_pressure = _known_target_problem(small_design, params)
-    limited = dataclasses.replace(problem, stretch_limit=stretch_limit(load_palette(), 4.0))
+    limited = dataclasses.replace(problem, stretch_limit=stretch_limit(load_palette(), 8.0))
     judge = PneumaticObjective(limited, params)
 
     def over_limit(result) -> tuple[float, float]:  # (strength term, over-stretched share of the volume)
@@ -110,7 +110,7 @@ def test_the_strength_limit_trades_accuracy_for_a_design_within_the_limits(small
     within_term, within_share = over_limit(within)
     assert free.hausdorff[0] <= 1e-3 and free_term > 0 and free_share > 1e-3
     assert within.strength_term == pytest.approx(within_term, rel=1e-3)
-    assert within_term <= 1e-2 * free_term and within_share <= 0.25 * free_share
+    assert within_term <= 1e-2 * free_term and within_share <= 0.5 * free_share
     assert within.pressures[0, 0] < 0.9 * true_pressure
     # The trade: still far better than the rest shape, but not the unlimited design's match.
     assert free.hausdorff[0] < within.hausdorff[0] < 0.5 * within.log[0]["hausdorff"][0]

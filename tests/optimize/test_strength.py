@@ -40,16 +40,19 @@ def test_uniaxial_factors_are_the_limits_over_the_hand_computed_stretch_and_stre
     assert entry.stretch == pytest.approx(STRETCH, rel=1e-12)
     assert entry.stress == pytest.approx(sigma_11, rel=1e-9)
     assert entry.stretch_factor == pytest.approx(2.0 / (STRETCH - 1.0), rel=1e-12)
-    assert entry.stress_factor == pytest.approx(1.0e6 / sigma_11, rel=1e-9)
+    assert tango.true_stress_at_break == pytest.approx(3.0e6)  # 1 MPa nominal at a stretch of 3
+    assert entry.stress_factor == pytest.approx(3.0e6 / sigma_11, rel=1e-9)
     assert entry.factor == min(entry.stretch_factor, entry.stress_factor)
     vero = next(e for e in report.entries if e.material == "VeroBlackPlus")
     assert vero.stretch_factor == pytest.approx(0.15 / 0.5)  # 50 % stretch: far beyond Vero's 15 %
-    # Tango: stretch factor 4, stress factor 1e6 / 532 kPa = 1.88: just below 2.
-    assert 1.8 < entry.factor < 2.0
-    assert not report.ok and set(report.failing()) == {vero, entry}
+    # Tango: stretch factor 4, stress factor 3 MPa / 532 kPa = 5.6: it passes; Vero does not.
+    assert entry.factor == pytest.approx(entry.stretch_factor) and 3.9 < entry.factor < 4.1
+    assert not report.ok and set(report.failing()) == {vero}
     assert "VeroBlackPlus in pulled: factor 0.30" in report.headline()
-    looser = assess_strength(model, [x], ["pulled"], np.full(model.mesh.n_tets, soft), palette, safety_factor=1.8)
-    assert looser.ok and looser.smallest_factor == pytest.approx(entry.factor)
+    stricter = assess_strength(model, [x], ["pulled"], np.full(model.mesh.n_tets, soft), palette, safety_factor=4.2)
+    assert not stricter.ok and stricter.smallest_factor == pytest.approx(entry.factor)
+    looser = assess_strength(model, [x], ["pulled"], np.full(model.mesh.n_tets, soft), palette, safety_factor=3.9)
+    assert looser.ok
 
 
 def test_an_unstressed_state_has_infinite_factors_and_a_picture(stretched, tmp_path) -> None:
@@ -97,14 +100,20 @@ def test_the_allowed_stretch_is_the_hand_computed_uniaxial_limit_and_has_its_der
     allowed, _ = limit.allowed(moduli)
     for entry, stretch in zip(palette.materials, allowed, strict=True):
         by_elongation = 1.0 + entry.elongation_at_break / 2.0
-        # The stretch at which an incompressible neo-Hookean pull reaches half the strength.
+        # The stretch at which an incompressible neo-Hookean pull reaches half the true stress at
+        # break (Cauchy stress).
         stress = entry.youngs_modulus / 3.0 * (stretch**2 - 1.0 / stretch)
-        assert stretch <= by_elongation + 1e-12 and stress <= entry.tensile_strength / 2.0 * (1 + 1e-9)
-        assert stretch == pytest.approx(by_elongation, rel=1e-12) or stress == pytest.approx(
-            entry.tensile_strength / 2.0, rel=1e-9)
-    # TangoPlus (1 MPa, 200 %) tears by stress first: 0.5 MPa at a stretch of 1.471, not 2.
-    tango = limit.allowed(np.array([by_name["TangoPlus"].youngs_modulus]))[0][0]
-    assert tango == pytest.approx(1.4713, abs=1e-4)
+        half = entry.true_stress_at_break / 2.0
+        assert stretch <= by_elongation + 1e-12 and stress <= half * (1 + 1e-9)
+        assert stretch == pytest.approx(by_elongation, rel=1e-12) or stress == pytest.approx(half, rel=1e-9)
+    # TangoPlus (1 MPa nominal, 3 MPa true, 200 %): its elongation binds, 1 + 2/2; the stress would
+    # allow 2.21. VeroBlackPlus (50 MPa, 15 %) is held by its stress: 1.0115.
+    tango = by_name["TangoPlus"]
+    mu = tango.youngs_modulus / 3.0
+    assert limit.allowed(np.array([tango.youngs_modulus]))[0][0] == pytest.approx(2.0, rel=1e-12)
+    assert mu * (2.0**2 - 0.5) < tango.true_stress_at_break / 2.0
+    vero = by_name["VeroBlackPlus"]
+    assert limit.allowed(np.array([vero.youngs_modulus]))[0][0] == pytest.approx(1.0115, abs=1e-4)
     # Between the entries the limit moves smoothly with log E: its slope is the derivative.
     moduli = np.geomspace(0.8e6, 3e9, 60)
     _, slope = limit.allowed(moduli)
