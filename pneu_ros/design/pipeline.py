@@ -183,6 +183,7 @@ def run_design_pipeline(rest_vertices: NDArray[np.float64], faces: NDArray[np.in
     from ..errors import ConvergenceError
     from ..mesh.remesh import working_surface
     from ..optimize import design_problem, optimize_problem, write_design_bundle
+    from ..optimize.bundle import strength_limit_line
     from ..optimize.palette import load_palette
     from ..optimize.snapping import optimize_on_palette
     from ..optimize.strength import design_strength, stretch_limit
@@ -319,6 +320,9 @@ def run_design_pipeline(rest_vertices: NDArray[np.float64], faces: NDArray[np.in
                 + (" on the palette" if "palette" in extra else " (continuous; fabrication takes the nearest palette "
                    "materials)") + f", {result.seconds:.1f} s in all")
             say(strength.headline())
+            held_back = strength_limit_line(content)
+            if held_back:
+                say(held_back)
         write_text_atomic(staging / PIPELINE_JSON, json.dumps(record, indent=2) + "\n")
     return content
 

@@ -177,6 +177,18 @@ def write_design_bundle(directory: str | os.PathLike[str], problem: DesignProble
     return content
 
 
+def strength_limit_line(content: dict[str, Any]) -> str | None:
+    """The line saying that the strength limit held the design back (from design.json's content),
+    or None when it did not (or was off)."""
+    optimization = content.get("optimization", {})
+    penalty, objective = optimization.get("strength_term") or 0.0, optimization.get("objective") or 0.0
+    if not (optimization.get("strength_limit") and objective > 0 and penalty >= STRENGTH_HOLDS_BACK * objective):
+        return None
+    return (f"strength: the limit holds the design back ({100 * penalty / objective:.0f} % of the objective is "
+            "stretch beyond the allowed): its shape is the closest the optimizer found within the limits; "
+            "optimize.strength_limit=false designs without them")
+
+
 # The strength penalty's share of the final objective from which the summary says the limit
 # held the design back (below it a few tets graze their limit and the shape is the unlimited one).
 STRENGTH_HOLDS_BACK = 0.01
@@ -205,12 +217,9 @@ def design_headlines(content: dict[str, Any]) -> list[str]:
         lines.append(f"strength: smallest safety factor {text}, " + (
             f"keeps the required {strength['safety_factor']:g}" if strength.get("ok") else
             f"BELOW the required {strength['safety_factor']:g} (see strength.png and design.json 'strength')"))
-    optimization = content.get("optimization", {})
-    penalty, objective = optimization.get("strength_term") or 0.0, optimization.get("objective") or 0.0
-    if optimization.get("strength_limit") and objective > 0 and penalty >= STRENGTH_HOLDS_BACK * objective:
-        lines.append(f"strength: the limit holds the design back ({100 * penalty / objective:.0f} % of the objective "
-                     "is stretch beyond the allowed): its shape is the closest the optimizer found within the "
-                     "limits; optimize.strength_limit=false designs without them")
+    held_back = strength_limit_line(content)
+    if held_back:
+        lines.append(held_back)
     palette = content.get("palette")
     if palette:
         lines.append("palette: continuous optimum " + ", ".join(f"{h:.2e}" for h in palette["continuous_hausdorff"])

@@ -257,7 +257,13 @@ def test_cli_design_resumes_and_prints_a_summary(finished, scene_files, tmp_path
     on_bound = max(max(row) for row in content["pressures"]) >= 200e3 * (1 - 1e-3)
     assert printed[2].startswith("  supply: ") == on_bound
     assert printed[2 + on_bound].startswith("  strength: smallest safety factor")
-    assert printed[3 + on_bound].startswith("  palette: continuous optimum") and len(printed) == 4 + on_bound
+    # Whether the strength limit held the design back (its penalty 1 % or more of the objective).
+    optimization = content["optimization"]
+    held = optimization["strength_term"] >= 0.01 * optimization["objective"]
+    assert optimization["strength_limit"] is True
+    assert printed[3 + on_bound].startswith("  strength: the limit holds the design back") == held
+    assert printed[3 + on_bound + held].startswith("  palette: continuous optimum")
+    assert len(printed) == 4 + on_bound + held
     record = json.loads((copy / PIPELINE_JSON).read_text())
     assert all(stage.get("resumed") for stage in record["stages"].values())
     data = json.loads((copy / "design.json").read_text())
