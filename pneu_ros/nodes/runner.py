@@ -32,12 +32,18 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -
     SIGINT and SIGTERM stop the spin here rather than in rclpy's own handler, which would shut
     the context down at once: the callbacks still running finish, then ``on_process_exit`` (the
     valve driver's vent) runs while the node can still log and publish, with both signals
-    ignored so that a second Ctrl-C cannot cut it short. try/finally rather than
+    ignored so that a second Ctrl-C cannot cut it short. A signal while the node is built is held
+    until it is built. try/finally rather than
     ``with rclpy.init()`` keeps this working on Jazzy's rclpy 7.x.
     """
     rclpy.init(args=list(args) if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, _interrupt)
-    signal.signal(signal.SIGTERM, _interrupt)
+    # While the node is built, a signal is only noted: a node that configures itself (the valve
+    # driver's autostart opens the link and vents) must not be interrupted half-way, or there is
+    # no node left to run its exit path (measured: 1 run in about 30 of `pneu graph` stopped
+    # right after the driver connected left no exit vent). Once built, the stop takes effect.
+    deferred: list[int] = []
+    signal.signal(signal.SIGINT, lambda signum, _frame: deferred.append(signum))
+    signal.signal(signal.SIGTERM, lambda signum, _frame: deferred.append(signum))
     node: Node | None = None
     try:
         try:
@@ -45,6 +51,10 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -
         except (PneuError, ParameterException) as exc:
             print(f"{sys.argv[0].rsplit('/', 1)[-1]}: error: {' '.join(str(exc).split())}", file=sys.stderr)
             return 2
+        signal.signal(signal.SIGINT, _interrupt)
+        signal.signal(signal.SIGTERM, _interrupt)
+        if deferred:
+            raise KeyboardInterrupt
         executor = MultiThreadedExecutor(num_threads=4)
         executor.add_node(node)
         try:
