@@ -153,6 +153,11 @@ def _point(xyz: NDArray[np.float64]) -> tuple[float, float, float]:
     return float(xyz[0]), float(xyz[1]), float(xyz[2])
 
 
+def _check_safety_factor(safety_factor: float) -> None:
+    if not safety_factor > 0:
+        raise InputError(f"optimize.safety_factor: must be > 0, got {safety_factor}")
+
+
 def _safety(limit: float, load: float) -> float:
     return limit / load if limit > 0 and load > 0 else float("inf")
 
@@ -169,8 +174,7 @@ def assess_strength(model: Any, positions: Sequence[ArrayLike], target_names: Se
         palette: the printer's materials, with their limits.
         safety_factor: the required factor (> 0).
     """
-    if not safety_factor > 0:
-        raise InputError(f"optimize.safety_factor: must be > 0, got {safety_factor}")
+    _check_safety_factor(safety_factor)
     material = np.asarray(tet_material, dtype=np.int64)
     mesh = model.mesh
     if material.shape != (mesh.n_tets,):
@@ -324,8 +328,7 @@ def _interpolate(knots: NDArray[np.float64], values: NDArray[np.float64], at: ND
 
 def stretch_limit(palette: Palette, safety_factor: float) -> StretchLimit:
     """The :class:`StretchLimit` of a palette's data-sheet limits at ``safety_factor``."""
-    if not safety_factor > 0:
-        raise InputError(f"optimize.safety_factor: must be > 0, got {safety_factor}")
+    _check_safety_factor(safety_factor)
     entries = sorted(palette.materials, key=lambda m: m.youngs_modulus)
 
     def known(attribute: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -12,6 +12,18 @@ from pneu_ros.optimize.problem import PneumaticObjective
 from pneu_ros.optimize.strength import stretch_limit
 
 
+def _central_differences(objective: PneumaticObjective, state, rows, h: float = 1e-5) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """Central differences of ``rows(state) (r,)`` over every unknown: ``(r, n_unknowns)``."""
+    columns = []
+    for column in range(objective.n_unknowns):
+        step = np.zeros(objective.n_unknowns)
+        step[column] = h
+        plus, minus = objective.retract(state, step), objective.retract(state, -step)
+        assert plus is not None and minus is not None
+        columns.append((rows(plus) - rows(minus)) / (2 * h))
+    return np.column_stack(columns)
+
+
 @pytest.mark.parametrize("anchored", [True, False], ids=["anchored", "floating"])
 @pytest.mark.parametrize("law", ["linear", "log-linear"])
 def test_jacobian_matches_finite_differences(small_design, anchored: bool, law: str) -> None:
@@ -28,14 +40,7 @@ def test_jacobian_matches_finite_differences(small_design, anchored: bool, law: 
                                   np.zeros((k, 3)))
     assert state is not None
     jacobian = objective.jacobian(state)
-    h = 1e-5
-    numeric = np.zeros_like(jacobian)
-    for column in range(objective.n_unknowns):
-        step = np.zeros(objective.n_unknowns)
-        step[column] = h
-        plus, minus = objective.retract(state, step), objective.retract(state, -step)
-        numeric[:, column] = (np.concatenate(objective.residuals(plus))
-                              - np.concatenate(objective.residuals(minus))) / (2 * h)
+    numeric = _central_differences(objective, state, lambda s: np.concatenate(objective.residuals(s)))
     assert np.abs(numeric).max() > 0
     # Every kind of unknown moves the shape: materials, the pressure and (floating) the placement.
     assert np.all(np.linalg.norm(numeric, axis=0) > 0)
@@ -78,15 +83,7 @@ def test_the_strength_rows_match_finite_differences(small_design) -> None:
     assert len(tets) > 0 and np.all(residual > 0)
     jacobian = objective.jacobian(state)[objective.n_match:]
     assert jacobian.shape[0] == len(tets)
-    h = 1e-5
-    numeric = np.zeros_like(jacobian)
-    for column in range(objective.n_unknowns):
-        step = np.zeros(objective.n_unknowns)
-        step[column] = h
-        plus, minus = objective.retract(state, step), objective.retract(state, -step)
-        assert plus is not None and minus is not None
-        numeric[:, column] = (objective.strength_rows(plus, 0, tets=tets)[1]
-                              - objective.strength_rows(minus, 0, tets=tets)[1]) / (2 * h)
+    numeric = _central_differences(objective, state, lambda s: objective.strength_rows(s, 0, tets=tets)[1])
     # Materials and the pressure both move the stretch.
     assert np.all(np.linalg.norm(numeric[:, : objective.n_groups + 1], axis=0) > 0)
     error = np.linalg.norm(jacobian - numeric) / np.linalg.norm(numeric)
