@@ -392,7 +392,9 @@ class PoseSequencerNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(PoseSequencerNode, args)
+    # The step timer, /clock (under use_sim_time, often hundreds of messages a second), the
+    # services and ~/script are all short and share the default group: run them in the spin thread.
+    return run_node(PoseSequencerNode, args, inline_default_group=True)
 
 
 if __name__ == "__main__":

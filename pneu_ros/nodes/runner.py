@@ -9,7 +9,8 @@ from collections.abc import Callable, Sequence
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import (ConditionReachedException, ExternalShutdownException, MultiThreadedExecutor,
+                             ShutdownException, TimeoutException)
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -20,11 +21,45 @@ from ..errors import PneuError
 SIGNAL_POLL_S = 0.1
 
 
+class InlineDefaultGroupExecutor(MultiThreadedExecutor):
+    """A MultiThreadedExecutor that runs the callbacks of each node's default callback group in the
+    spin thread, and only the other groups' callbacks and tasks (an action's execute callback) in
+    its thread pool.
+
+    Handing a callback to the pool costs the spin thread two more wake-ups and wait-set rebuilds,
+    and the pool thread a GIL hand-over: measured on this project's 2-core machine, a
+    ``use_sim_time`` pose sequencer fed /clock at 200 Hz spent 78 % of a core on that alone
+    (18 % here, 8 % with a SingleThreadedExecutor), and under that load its steps were published
+    up to 0.4 s late. The default group is mutually exclusive, so running it inline serializes
+    nothing that was not serialized already; its callbacks must be short, as they block the
+    dispatch of the other groups while they run.
+    """
+
+    def _spin_once_impl(self, timeout_sec: float | None = None,  # type: ignore[override]
+                        wait_condition: Callable[[], bool] = lambda: False) -> None:
+        try:
+            handler, entity, node = self.wait_for_ready_callbacks(timeout_sec, None, wait_condition)
+        except (ExternalShutdownException, ShutdownException, TimeoutException, ConditionReachedException):
+            return
+        if entity is not None and node is not None and entity.callback_group is node.default_callback_group:
+            handler()
+            handler.result()  # raise any exception of the callback here, as a SingleThreadedExecutor does
+            return
+        # As MultiThreadedExecutor does (rclpy 7 to 9).
+        self._executor.submit(handler)
+        self._futures.append(handler)
+        for future in self._futures[:]:
+            if future.done():
+                self._futures.remove(future)
+                future.result()
+
+
 def _interrupt(_signum: int, _frame: object) -> None:
     raise KeyboardInterrupt
 
 
-def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -> int:
+def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *,
+             inline_default_group: bool = False) -> int:
     """Init rclpy, spin the node until SIGINT/SIGTERM or shutdown, clean up; return an exit code.
 
     A :class:`PneuError` or rclpy parameter error raised while the node is built (a bad or
@@ -33,7 +68,8 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -
     the context down at once: the callbacks still running finish, then ``on_process_exit`` (the
     valve driver's vent) runs while the node can still log and publish, with both signals
     ignored so that a second Ctrl-C cannot cut it short. A signal while the node is built is held
-    until it is built. try/finally rather than
+    until it is built. ``inline_default_group`` spins with :class:`InlineDefaultGroupExecutor`
+    (for a node whose default-group callbacks are all short). try/finally rather than
     ``with rclpy.init()`` keeps this working on Jazzy's rclpy 7.x.
     """
     rclpy.init(args=list(args) if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
@@ -55,7 +91,8 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -
         signal.signal(signal.SIGTERM, _interrupt)
         if deferred:
             raise KeyboardInterrupt
-        executor = MultiThreadedExecutor(num_threads=4)
+        executor_type = InlineDefaultGroupExecutor if inline_default_group else MultiThreadedExecutor
+        executor = executor_type(num_threads=4)
         executor.add_node(node)
         try:
             while rclpy.ok():
