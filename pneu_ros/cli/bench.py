@@ -38,11 +38,16 @@ PAPER_TABLE1: dict[str, dict[str, Any]] = {
 # Their frame at the paper's l_e = 6 mm has 237-273 groups against the paper's 661; l_e = 4 mm
 # gives 546-575 (-13 to -17 %). Gripper: the full scene with quality only, 9279 / 41387 (paper
 # 8426 / 41449, -0.1 %; the scene's own bound gives 47667), 213 groups (paper 235) at 6 mm.
+# Heart (2026-12-24): the full scene has 84612 tets with or without its bound (paper 57859,
+# +46 %; the design mesh is bounded by surfaces); its frame has 188 groups at 6 mm against the
+# paper's 777, and 653 (-16 %) at 3 mm. The heart's accuracy follows the frame's density
+# (benchmarks/README.md, "The heart's frame density").
 # Scenes not measured keep the full scene and its bound.
 _CYLINDER_SIZE = (True, None, ("frame.edge_length=4e-3",))
 PAPER_SIZE: dict[str, tuple[bool, str | None, tuple[str, ...]]] = {
     "cylinder-stretch": _CYLINDER_SIZE, "cylinder-bend": _CYLINDER_SIZE, "cylinder-expand": _CYLINDER_SIZE,
     "gripper": (False, None, ()),
+    "heart": (False, "scene", ("frame.edge_length=3e-3",)),
 }
 SIZES = ("paper", "coarse", "full")
 COLUMNS = ("n_vert", "n_tet", "n_bvert", "n_target", "n_chamber", "n_var_mat", "n_iteration", "seconds", "hausdorff")
