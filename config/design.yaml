@@ -195,8 +195,10 @@ optimize:
   # simulated rig use too, so that a design asks for nothing the rig cannot give. A number in Pa
   # sets another bound; 0 is none (the paper, which gives no bound).
   max_pressure: supply
-  # Newton iterations allowed to a trial step's warm-started equilibrium before it is rejected.
-  trial_newton_iterations: 30
+  # Newton iterations allowed to a trial step's warm-started equilibrium before it is rejected
+  # (at most fem.max_newton_iterations). At 30 the full-space rows stalled: the equilibria of
+  # their longer steps need more, and every rejection raises the damping (benchmarks/README.md).
+  trial_newton_iterations: 50
   # Relative force residual of a trial step's equilibrium (the final state uses fem.newton_tolerance).
   trial_newton_tolerance: 1.0e-5
   # Full-space baseline of Sec. 8: k-means clusters of all non-rigid tets (paper: 1862).

@@ -40,7 +40,8 @@ class OptimizeParams:
         logit_bound: bound T on |t|: β stays within [sigmoid(-T), sigmoid(T)] (T = 11: 1.67e-5);
             beyond it the sigmoid is flat and the variable only stalls the iteration.
         trial_newton_iterations: Newton budget of a trial step's warm-started equilibrium; a
-            trial that needs more is rejected as too long a step (the damping then grows).
+            trial that needs more is rejected as too long a step (the damping then grows). At
+            most ``fem.max_newton_iterations``.
         max_pressure: upper bound on every designed gauge pressure, Pa (0: none, as in the
             paper). Set it to what the rig's supply delivers, or the design may ask for more.
         full_space_groups: N, clusters of the full-space baseline (paper Sec. 8: 1862).
@@ -89,7 +90,7 @@ class OptimizeParams:
     max_pressure_step: float = 0.2
     probe_pressure: float = 0.1
     logit_bound: float = 11.0
-    trial_newton_iterations: int = 30
+    trial_newton_iterations: int = 50
     max_pressure: float = 0.0
     full_space_groups: int = 1862
     seed: int = 0
