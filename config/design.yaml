@@ -196,8 +196,8 @@ optimize:
   # sets another bound; 0 is none (the paper, which gives no bound).
   max_pressure: supply
   # Newton iterations allowed to a trial step's warm-started equilibrium before it is rejected
-  # (at most fem.max_newton_iterations). At 30 the full-space rows stalled: the equilibria of
-  # their longer steps need more, and every rejection raises the damping (benchmarks/README.md).
+  # (at most fem.max_newton_iterations). At 30 the full-space stretch stalled: the equilibria of
+  # its longer steps need more, and every rejection raises the damping (benchmarks/README.md).
   trial_newton_iterations: 50
   # Relative force residual of a trial step's equilibrium (the final state uses fem.newton_tolerance).
   trial_newton_tolerance: 1.0e-5
