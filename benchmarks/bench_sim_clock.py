@@ -17,7 +17,10 @@ import subprocess
 import sys
 import time
 
+from pneu_ros.cli.demo import MAX_DOMAIN, MIN_DOMAIN
+
 CLOCK_EPOCH_S = 1000.0  # the publisher's clock starts here, so that a node that got no clock shows 0
+EXECUTORS = ("MultiThreadedExecutor", "InlineDefaultGroupExecutor", "SingleThreadedExecutor")
 
 
 def publish_clock(rate_hz: float, start: float) -> None:
@@ -94,7 +97,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=8.0, help="s measured per row (default 8)")
     parser.add_argument("--rates", default="100,200,1000", help="/clock rates, Hz (default 100,200,1000)")
-    parser.add_argument("--ros-domain", type=int, default=None, metavar="N")
+    parser.add_argument("--ros-domain", type=int, default=None, metavar="N",
+                        help=f"ROS domain, {MIN_DOMAIN}..{MAX_DOMAIN} (default: one from the process id)")
     parser.add_argument("--_publisher", type=float, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--_executor", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--_start", type=float, default=0.0, help=argparse.SUPPRESS)
@@ -107,13 +111,19 @@ def main() -> int:
         cpu, mean_ms, max_ms = measure(args._executor, args.seconds, args._start)
         print(f"{cpu:.1f} {mean_ms:.1f} {max_ms:.1f}")
         return 0
-    domain = args.ros_domain if args.ros_domain is not None else 150 + os.getpid() % 50
+    rates = [float(r) for r in args.rates.split(",") if r.strip()]
+    if not args.seconds > 0 or not rates or min(rates) <= 0:
+        parser.error("--seconds must be > 0 and --rates a comma-separated list of rates > 0 Hz")
+    if args.ros_domain is not None and not MIN_DOMAIN <= args.ros_domain <= MAX_DOMAIN:
+        parser.error(f"--ros-domain must be in {MIN_DOMAIN}..{MAX_DOMAIN}")
+    domain = (args.ros_domain if args.ros_domain is not None
+              else MIN_DOMAIN + os.getpid() % (MAX_DOMAIN - MIN_DOMAIN + 1))
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     print(f"load average before: {os.getloadavg()[0]:.2f}; {args.seconds:g} s per row; ROS domain {domain}")
     print("| /clock (Hz) | executor | CPU (% of a core) | node clock behind the publisher's, mean / max (ms) |")
     print("|---|---|---|---|")
-    for rate in (float(r) for r in args.rates.split(",")):
-        for executor in ("MultiThreadedExecutor", "InlineDefaultGroupExecutor", "SingleThreadedExecutor"):
+    for rate in rates:
+        for executor in EXECUTORS:
             # Both processes read the same monotonic clock: the publisher's /clock at any moment is
             # known to the measuring process without a message.
             start = time.monotonic()

@@ -94,6 +94,8 @@ def main() -> int:
     parser.add_argument("--edge-mm", type=float, default=1.6, help="tet edge of the test cylinder, mm (default 1.6)")
     parser.add_argument("--repeats", type=int, default=2, help="runs per way; the best is kept (default 2)")
     args = parser.parse_args()
+    if not 0.5 <= args.edge_mm <= 5.0 or args.repeats < 1:
+        parser.error("--edge-mm must be in [0.5, 5] mm and --repeats >= 1")
     objective = _design(args.edge_mm)
     solvers = [_solver(objective), _solver(objective)]
     _solve(objective, solvers[0], 0)  # warm-up: imports, symbolic analysis

@@ -13,6 +13,12 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup  # noqa: E402
 from pneu_ros.nodes.runner import InlineDefaultGroupExecutor  # noqa: E402
 
 
+def _spin(executor: InlineDefaultGroupExecutor, seconds: float) -> None:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+
+
 def test_the_default_group_runs_in_the_spin_thread_and_other_groups_in_the_pool(ros):
     node = rclpy.create_node("runner_test", context=ros.context)
     executor = InlineDefaultGroupExecutor(num_threads=2, context=ros.context)
@@ -40,9 +46,7 @@ def test_the_default_group_runs_in_the_spin_thread_and_other_groups_in_the_pool(
     node.create_timer(0.02, long_callback, callback_group=MutuallyExclusiveCallbackGroup())
     spin_thread = threading.get_ident()
     try:
-        deadline = time.monotonic() + 1.5
-        while time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
+        _spin(executor, 1.5)
     finally:
         executor.shutdown()
         node.destroy_node()
@@ -63,9 +67,7 @@ def test_an_exception_in_a_default_group_callback_reaches_the_spin_loop(ros):
     node.create_timer(0.01, fail)
     try:
         with pytest.raises(RuntimeError, match="callback failed"):
-            deadline = time.monotonic() + 2.0
-            while time.monotonic() < deadline:
-                executor.spin_once(timeout_sec=0.05)
+            _spin(executor, 2.0)
     finally:
         executor.shutdown()
         node.destroy_node()
