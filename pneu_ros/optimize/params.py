@@ -68,6 +68,10 @@ class OptimizeParams:
             False: the paper's objective, strength only reported.
         strength_weight: w of that penalty, Σ_tets w (v/V) (u - 1)² over tets using u > 1 of
             their allowed strain (v/V the tet's share of the volume).
+        target_processes: worker processes that solve a design's targets side by side
+            (:mod:`pneu_ros.optimize.target_workers`); 0: one per target up to the cores, for
+            meshes of at least ``parallel_min_tets`` tets; 1: every target in this process.
+        parallel_min_tets: the smallest mesh for which ``target_processes: 0`` starts workers.
         trial_newton_tolerance: relative force residual at which a trial step's warm-started
             equilibrium counts as solved (looser than fem.newton_tolerance: a trial only has to
             be accurate enough to compare objectives; the final state is re-solved tightly).
@@ -105,6 +109,8 @@ class OptimizeParams:
     safety_factor: float = 2.0
     strength_limit: bool = True
     strength_weight: float = 1.0
+    target_processes: int = 0
+    parallel_min_tets: int = 5000
 
     def __post_init__(self) -> None:
         if not 0 < self.youngs_modulus_soft < self.youngs_modulus_stiff:
@@ -127,4 +133,5 @@ class OptimizeParams:
                      positive=("relative_decrease_tolerance", "gradient_tolerance", "initial_damping",
                                "max_logit_step", "damping_floor", "max_pressure_step", "logit_bound",
                                "trial_newton_tolerance", "safety_factor"),
-                     non_negative=("alpha", "probe_pressure", "max_pressure", "strength_weight"))
+                     non_negative=("alpha", "probe_pressure", "max_pressure", "strength_weight", "target_processes",
+                                   "parallel_min_tets"))

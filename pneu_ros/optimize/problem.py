@@ -38,6 +38,8 @@ the event is counted.
 from __future__ import annotations
 
 import dataclasses
+import itertools
+import weakref
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -57,12 +59,29 @@ from ..mesh.tetmesh import TetMesh
 from .materials import MaterialMap
 from .metrics import bbox_diagonal, hausdorff_distance, vertex_areas
 from .params import OptimizeParams
+from .target_workers import TargetWorkers, available_cores, shared_workers
 
 if TYPE_CHECKING:
     from .strength import StretchLimit
 
 # Columns of the block right-hand side solved at once; bounds the dense block's memory.
 BLOCK_COLUMNS = 512
+# Names of objectives and states in the target workers, never reused within a process.
+_NAMES = itertools.count()
+
+
+def target_process_count(params: OptimizeParams, n_targets: int, n_tets: int) -> int:
+    """How many worker processes solve the targets side by side; 1: all in this process.
+
+    ``params.target_processes`` 0 (auto) takes one per target up to the cores, for a mesh of at
+    least ``params.parallel_min_tets`` tets (below it, starting the workers costs more than they
+    save); a number > 0 is taken as is (at most one per target).
+    """
+    if n_targets < 2 or params.target_processes == 1:
+        return 1
+    if params.target_processes == 0:
+        return min(n_targets, available_cores()) if n_tets >= params.parallel_min_tets else 1
+    return min(params.target_processes, n_targets)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -128,6 +147,8 @@ class State:
     model: ElasticModel
     # Per target, the factorized equilibrium Hessian left by the Newton solve (or None).
     factors: list[Factorization | None] = dataclasses.field(default_factory=list)
+    # With target workers: the name under which they keep their copies of this state.
+    key: int | None = None
 
 
 def rotation_from_vector(omega: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -182,6 +203,8 @@ class Linearization:
     factors: list[Factorization]
     rhs: list[RightHandSides]
     indefinite: int
+    # With target workers: the state linearized (the workers keep its factors and right-hand sides).
+    key: int | None = None
 
 
 class PneumaticObjective:
@@ -231,6 +254,47 @@ class PneumaticObjective:
         self.indicator = mat.indicator
         self.linear_solvers = [SparseSPDSolver(backend) for _ in range(self.n_targets)]
         self.target_diagonals = [bbox_diagonal(t) for t in problem.targets]
+        self.backend = backend
+        self.n_processes = target_process_count(params, self.n_targets, mesh.n_tets)
+        self._workers: TargetWorkers | None = None
+        self._uid = next(_NAMES)
+
+    # --- target workers ---------------------------------------------------------------------
+    def _remote(self) -> TargetWorkers | None:
+        """The target workers with this problem loaded (started on first use), or None: serial."""
+        if self.n_processes < 2:
+            return None
+        if self._workers is None:
+            workers = shared_workers(self.n_processes)
+            workers.broadcast("load", self._uid, self.problem, self.params, self.fem_params, self.backend)
+            weakref.finalize(self, workers.release, "drop", self._uid)
+            self._workers = workers
+        return self._workers
+
+    def _worker_of(self, j: int) -> int:
+        assert self._workers is not None
+        return j % self._workers.n_workers
+
+    def _jobs(self, items: Sequence[Any]) -> dict[int, list[Any]]:
+        """``items`` (one per target) grouped by the worker that solves each target."""
+        jobs: dict[int, list[Any]] = {}
+        for j, item in enumerate(items):
+            jobs.setdefault(self._worker_of(j), []).append(item)
+        return jobs
+
+    def _remote_state(self, workers: TargetWorkers, key: int, replies: dict[int, Any], logits: NDArray[np.float64],
+                      scaled_pressures: NDArray[np.float64], rotations: NDArray[np.float64],
+                      translations: NDArray[np.float64]) -> State | None:
+        """The state the workers solved under ``key``, or None (and the key released) if one failed."""
+        solved = dict(pair for reply in replies.values() for pair in reply)
+        equilibria = [solved[j] for j in range(self.n_targets)]
+        if any(e is None for e in equilibria):
+            workers.release("forget", self._uid, key)
+            return None
+        state = State(logits, scaled_pressures, rotations, translations, equilibria, self.material_model(logits),
+                      [None] * self.n_targets, key)
+        weakref.finalize(state, workers.release, "forget", self._uid, key)
+        return state
 
     # --- layout of θ ------------------------------------------------------------------------
     @property
@@ -286,8 +350,14 @@ class PneumaticObjective:
 
         ``trial=True`` uses the smaller Newton budget and looser tolerance of a trial step.
         """
-        materials = self.problem.materials
-        model = self.model.with_material(materials.tet_modulus(logits), materials.tet_poisson(logits))
+        workers = self._remote()
+        if workers is not None:
+            key = next(_NAMES)
+            jobs = self._jobs([(j, None if guesses is None else guesses[j]) for j in range(self.n_targets)])
+            replies = workers.run({w: ("solve", (self._uid, key, logits, scaled_pressures, job, trial))
+                                   for w, job in jobs.items()})
+            return self._remote_state(workers, key, replies, logits, scaled_pressures, rotations, translations)
+        model = self.material_model(logits)
         fem_params = self.trial_fem_params if trial else self.fem_params
         equilibria = []
         factors: list[Factorization | None] = []
@@ -300,6 +370,11 @@ class PneumaticObjective:
             equilibria.append(result)
             factors.append(self._newton_factor(result))
         return State(logits, scaled_pressures, rotations, translations, equilibria, model, factors)
+
+    def material_model(self, logits: NDArray[np.float64]) -> ElasticModel:
+        """The elastic model with each tet's E and ν at the group logits ``logits (G,)``."""
+        materials = self.problem.materials
+        return self.model.with_material(materials.tet_modulus(logits), materials.tet_poisson(logits))
 
     def _newton_factor(self, result: EquilibriumResult) -> Factorization | None:
         """A copy of the last Newton factorization of ``result``'s solve, if it can stand in for
@@ -344,13 +419,14 @@ class PneumaticObjective:
     def residuals(self, state: State) -> list[NDArray[np.float64]]:
         """Per target, ``(3*n_outer + 1 + a,)``: weighted position errors / L, then sqrt(α)·Ẽ, then
         the strength rows of its a over-stretched tets (:meth:`strength_rows`; none without a limit)."""
-        out = []
-        for j, target in enumerate(self.problem.targets):
-            error = (self.outer_positions(state, j) - target) / self.length
-            match = (self.sqrt_weights[:, None] * error).ravel()
-            energy = np.sqrt(self.params.alpha) * state.equilibria[j].energy / self.energy_scale
-            out.append(np.concatenate([match, [energy], self.strength_rows(state, j)[1]]))
-        return out
+        return [self.residual(state, j) for j in range(self.n_targets)]
+
+    def residual(self, state: State, j: int) -> NDArray[np.float64]:
+        """Target j's part of :meth:`residuals`."""
+        error = (self.outer_positions(state, j) - self.problem.targets[j]) / self.length
+        match = (self.sqrt_weights[:, None] * error).ravel()
+        energy = np.sqrt(self.params.alpha) * state.equilibria[j].energy / self.energy_scale
+        return np.concatenate([match, [energy], self.strength_rows(state, j)[1]])
 
     def objective_terms(self, state: State) -> tuple[float, float, float]:
         """``(Σ W̃_match, α Σ Ẽ², the strength term)`` at ``state``."""
@@ -511,6 +587,19 @@ class PneumaticObjective:
         factors, rhs_list = [], []
         indefinite = 0
         residuals = self.residuals(state)
+        workers = self._remote()
+        if workers is not None:
+            if state.key is None:
+                raise ValueError("linearize: this state was not solved by the target workers")
+            jobs = self._jobs(range(self.n_targets))
+            replies = workers.run({w: ("linearize", (self._uid, state.key, state.rotations, state.translations, job))
+                                   for w, job in jobs.items()})
+            for j, block, block_gradient, was_indefinite in (item for reply in replies.values() for item in reply):
+                cols = self.columns(j)
+                hessian[np.ix_(cols, cols)] += block
+                gradient[cols] += block_gradient
+                indefinite += int(was_indefinite)
+            return Linearization(hessian, gradient, [], [], indefinite, state.key), residuals
         for j in range(self.n_targets):
             factor, was_indefinite = self._factorize(j, state)
             indefinite += int(was_indefinite)
@@ -552,19 +641,34 @@ class PneumaticObjective:
         """The state at θ ⊕ step, its equilibria warm-started from the linear prediction."""
         dt, dq, domega, dtau = self.split(step)
         rotations = np.stack([rotation_from_vector(domega[j]) @ state.rotations[j] for j in range(self.n_targets)])
+        logits, scaled_pressures = state.logits + dt, state.scaled_pressures + dq
+        translations = state.translations + dtau
+        workers = self._remote()
+        if workers is not None and linearization is not None:
+            if linearization.key is None or linearization.key != state.key:
+                raise ValueError("retract: the linearization is not this state's")
+            key = next(_NAMES)
+            replies = workers.run({w: ("retract", (self._uid, state.key, key, logits, scaled_pressures, dt, dq, job))
+                                   for w, job in self._jobs(range(self.n_targets)).items()})
+            return self._remote_state(workers, key, replies, logits, scaled_pressures, rotations, translations)
         guesses: list[NDArray[np.float64] | None] = []
         for j in range(self.n_targets):
             x = state.equilibria[j].x
             if linearization is None:
                 guesses.append(x)
                 continue
-            material, pressure = linearization.rhs[j].material, linearization.rhs[j].pressure
-            load = material @ dt + pressure @ dq[j]
-            change = np.zeros(x.size)
-            change[self.free] = linearization.factors[j].solve(load)
-            guesses.append(uninverted_prediction(self.model, x, change.reshape(-1, 3)))
-        return self.solve_state(state.logits + dt, state.scaled_pressures + dq, rotations,
-                                state.translations + dtau, guesses, trial=linearization is not None)
+            guesses.append(self.predicted_positions(x, linearization.factors[j], linearization.rhs[j], dt, dq[j]))
+        return self.solve_state(logits, scaled_pressures, rotations, translations, guesses,
+                                trial=linearization is not None)
+
+    def predicted_positions(self, x: NDArray[np.float64], factor: Factorization, rhs: RightHandSides,
+                            dt: NDArray[np.float64], dq: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``(n, 3)`` m: one target's equilibrium ``x`` moved by the linear prediction
+        (∂x/∂θ)·δ of the step ``dt (G,)``, ``dq (C,)``, shortened until no tet inverts."""
+        load = rhs.material @ dt + rhs.pressure @ dq
+        change = np.zeros(x.size)
+        change[self.free] = factor.solve(load)
+        return uninverted_prediction(self.model, x, change.reshape(-1, 3))
 
     def pressures(self, state: State) -> NDArray[np.float64]:
         """``(K, C)`` gauge pressures, Pa."""
