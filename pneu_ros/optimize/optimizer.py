@@ -63,8 +63,9 @@ class DesignResult:
         stop_reason: why the iteration stopped.
         log: one dict per iteration (objective, hausdorff, step, damping, ...).
         seconds: optimization wall time, s.
-        cpu_seconds: CPU time of this process during the optimization, s (all its threads; on
-            a shared, loaded machine a fairer measure of the work than the wall time).
+        cpu_seconds: CPU time of this process and its target workers during the optimization, s
+            (all their threads; on a shared, loaded machine a fairer measure of the work than the
+            wall time).
         indefinite_factorizations: equilibria whose Hessian needed the LU fallback.
         n_unknowns: size of θ.
     """
@@ -118,8 +119,8 @@ def optimize_problem(problem: DesignProblem, params: OptimizeParams = OptimizePa
             start at large pressures, such as a continuation from an earlier design).
     """
     start = time.perf_counter()
-    cpu_start = time.process_time()
     objective = PneumaticObjective(problem, params, fem_params, backend)
+    cpu_start = objective.cpu_seconds()
     state = objective.initial_state(initial_logits, initial_pressures, initial_positions)
     value = objective.objective(state)
     log: list[dict[str, Any]] = [_log_entry(objective, state, 0, value, 0.0, float("nan"), 0, start)]
@@ -224,7 +225,7 @@ def optimize_problem(problem: DesignProblem, params: OptimizeParams = OptimizePa
     hausdorff = objective.hausdorff(state)
     seconds = time.perf_counter() - start
     result = _result(objective, state, value, iterations, stop_reason, log, seconds, indefinite, hausdorff)
-    return dataclasses.replace(result, cpu_seconds=time.process_time() - cpu_start)
+    return dataclasses.replace(result, cpu_seconds=objective.cpu_seconds() - cpu_start)
 
 
 def _linearization_point(objective: PneumaticObjective, state: State, params: OptimizeParams

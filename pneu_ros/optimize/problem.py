@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import time
 import weakref
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, Protocol
@@ -270,6 +271,11 @@ class PneumaticObjective:
             weakref.finalize(self, workers.release, "drop", self._uid)
             self._workers = workers
         return self._workers
+
+    def cpu_seconds(self) -> float:
+        """CPU time, s, of this process and of the target workers (which start here if they are to)."""
+        workers = self._remote()
+        return time.process_time() + (sum(workers.broadcast("cpu")) if workers is not None else 0.0)
 
     def _worker_of(self, j: int) -> int:
         assert self._workers is not None

@@ -29,6 +29,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 import traceback
 from collections.abc import Sequence
 from multiprocessing.connection import Connection
@@ -161,6 +162,8 @@ def serve(descriptor: int) -> None:
                 serial = dataclasses.replace(params, target_processes=1)
                 objectives[uid] = _WorkerObjective(PneumaticObjective(problem, serial, fem_params, backend))
                 reply: Any = None
+            elif command == "cpu":
+                reply = time.process_time()
             elif command == "count":
                 reply = sum(len(o.states) for o in objectives.values()), len(objectives)
             else:
@@ -224,7 +227,7 @@ class TargetWorkers:
                 # Interrupted between a request and its reply (Ctrl-C): the replies still to come
                 # would answer the next request. Stop these workers; new ones start on next use.
                 self.broken = True
-                self.close()
+                self.close(wait=0.0)
                 raise
 
     def _exchange(self, requests: dict[int, tuple[str, tuple[Any, ...]]], releases: list[tuple[Any, ...]]
@@ -264,7 +267,8 @@ class TargetWorkers:
         replies = self.run({w: (command, arguments) for w in range(self.n_workers)})
         return [replies[w] for w in range(self.n_workers)]
 
-    def close(self) -> None:
+    def close(self, wait: float = 5.0) -> None:
+        """Stop the workers: each gets ``wait`` s to finish what it is doing, then is killed."""
         for connection in self._connections:
             try:
                 connection.send(([], "stop", ()))
@@ -272,7 +276,7 @@ class TargetWorkers:
                 pass
         for process in self._processes:
             try:
-                process.wait(timeout=5)
+                process.wait(timeout=wait)
             except subprocess.TimeoutExpired:
                 process.kill()
                 process.wait(timeout=5)
