@@ -204,7 +204,7 @@ optimize:
   # Worker processes that solve a design's targets side by side, each with its own factorizations
   # (not in the paper, which ran serially): 0 is one per target up to the cores, for meshes of
   # at least parallel_min_tets tets (a worker takes about a second to start); 1 is all in this
-  # process. Two targets of 20,701 tets on two cores: 1.9x faster (benchmarks/README.md).
+  # process. Two targets of 20,701 tets on two cores: 1.24x faster (benchmarks/README.md).
   target_processes: 0
   parallel_min_tets: 5000
   # Full-space baseline of Sec. 8: k-means clusters of all non-rigid tets (paper: 1862).

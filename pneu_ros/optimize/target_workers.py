@@ -3,8 +3,10 @@
 Given the materials, the K targets of a design are independent: each has its own pressures,
 equilibrium, factorized Hessian and Jacobian block. Threads cannot run them at once (the
 assembly and the Newton loop hold the GIL: no gain, measured in
-``benchmarks/bench_targets_parallel.py``); processes with one BLAS thread each can (1.9× for two
-targets of 20,701 tets on two cores).
+``benchmarks/bench_targets_parallel.py``); processes with one BLAS thread each can: on two cores,
+two targets of 20,701 tets get their equilibria 1.9× and the whole optimization 1.24× sooner
+(``benchmarks/bench_target_workers.py``; one process's threaded BLAS already speeds its Jacobian
+solves).
 
 A worker keeps what cannot cross a process boundary: the CHOLMOD factors, which are not
 picklable, and which the Jacobian and the next trial's warm start reuse. It sends back only
