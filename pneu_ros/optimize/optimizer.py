@@ -119,8 +119,9 @@ def optimize_problem(problem: DesignProblem, params: OptimizeParams = OptimizePa
             start at large pressures, such as a continuation from an earlier design).
     """
     start = time.perf_counter()
+    cpu_start = time.process_time()
     objective = PneumaticObjective(problem, params, fem_params, backend)
-    cpu_start = objective.cpu_seconds()
+    worker_cpu_start = objective.worker_cpu_seconds()
     state = objective.initial_state(initial_logits, initial_pressures, initial_positions)
     value = objective.objective(state)
     log: list[dict[str, Any]] = [_log_entry(objective, state, 0, value, 0.0, float("nan"), 0, start)]
@@ -225,7 +226,9 @@ def optimize_problem(problem: DesignProblem, params: OptimizeParams = OptimizePa
     hausdorff = objective.hausdorff(state)
     seconds = time.perf_counter() - start
     result = _result(objective, state, value, iterations, stop_reason, log, seconds, indefinite, hausdorff)
-    return dataclasses.replace(result, cpu_seconds=objective.cpu_seconds() - cpu_start)
+    cpu_seconds = time.process_time() - cpu_start + objective.worker_cpu_seconds() - worker_cpu_start
+    objective.close()  # the workers free this design's states now, not with some later request
+    return dataclasses.replace(result, cpu_seconds=cpu_seconds)
 
 
 def _linearization_point(objective: PneumaticObjective, state: State, params: OptimizeParams

@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import time
 import weakref
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, Protocol
@@ -265,6 +264,10 @@ class PneumaticObjective:
         """The target workers with this problem loaded (started on first use), or None: serial."""
         if self.n_processes < 2:
             return None
+        if self._workers is not None and self._workers.broken:
+            # Stopped (a worker died, or a request was interrupted): its states are gone with it;
+            # load the problem into new workers.
+            self._workers = None
         if self._workers is None:
             workers = shared_workers(self.n_processes)
             workers.broadcast("load", self._uid, self.problem, self.params, self.fem_params, self.backend)
@@ -272,10 +275,20 @@ class PneumaticObjective:
             self._workers = workers
         return self._workers
 
-    def cpu_seconds(self) -> float:
-        """CPU time, s, of this process and of the target workers (which start here if they are to)."""
+    def worker_cpu_seconds(self) -> float:
+        """CPU time, s, of the target workers so far (0 without them; they start here if they are
+        to). They are shared: this counts every objective's work in them, also another thread's."""
         workers = self._remote()
-        return time.process_time() + (sum(workers.broadcast("cpu")) if workers is not None else 0.0)
+        return float(sum(workers.broadcast("cpu"))) if workers is not None else 0.0
+
+    def close(self) -> None:
+        """Free this objective and its states in the target workers now, not with the next request
+        (the objective stays usable: it loads itself again if it is used)."""
+        workers, self._workers = self._workers, None
+        if workers is not None and not workers.broken:
+            workers.release("drop", self._uid)
+            workers.broadcast("count")  # any request carries the releases
+            self._uid = next(_NAMES)  # its states are gone: never name them again
 
     def _worker_of(self, j: int) -> int:
         assert self._workers is not None

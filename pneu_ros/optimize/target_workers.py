@@ -17,13 +17,15 @@ Workers are fresh interpreters, not forked: a forked child of a process that run
 threads can hang (it did once in the benchmark). They start once per process and every objective shares
 them (:func:`shared_workers`). Each objective loads its problem into them and names its states
 by integer keys; when the main process drops an objective or a state, the worker drops its copy
-with the next request. A worker ignores SIGINT (Ctrl-C is the main process's to handle) and
-ends when its socket closes.
+with the next request (:meth:`PneumaticObjective.close` at once). A worker runs in its own
+session and ignores SIGINT (Ctrl-C is the main process's to handle); it ends when its socket
+closes or, on Linux, when the main process dies. Idle workers stay until the process exits.
 """
 
 from __future__ import annotations
 
 import atexit
+import collections
 import dataclasses
 import os
 import signal
@@ -138,9 +140,23 @@ class _WorkerObjective:
         return out
 
 
-def serve(descriptor: int) -> None:
+def _die_with(parent: int) -> None:
+    """Have the kernel kill this worker when ``parent`` dies (Linux): a parent killed without its
+    exit handlers must not leave a worker busy with a long solve, holding its pipes open."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL)
+    if os.getppid() != parent:  # the parent died before the request took effect
+        os._exit(1)
+
+
+def serve(descriptor: int, parent: int) -> None:
     """A worker's loop on the socket ``descriptor``: answer each request until it closes or
-    ``stop`` comes."""
+    ``stop`` comes. ``parent``: the main process's pid."""
+    _die_with(parent)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     connection = Connection(descriptor)
     from .problem import PneumaticObjective
@@ -185,71 +201,83 @@ def serve(descriptor: int) -> None:
 # --- the main side ------------------------------------------------------------------------------
 
 class TargetWorkers:
-    """Worker processes, each with its own socket; one request batch at a time."""
+    """Worker processes, each with its own socket; one request batch at a time.
+
+    ``broken``: the workers are stopped (closed, interrupted in a request, one died, or this is
+    a forked copy of the process that started them); :func:`shared_workers` then starts new ones.
+    """
 
     def __init__(self, n_workers: int, threads_per_worker: int = 1) -> None:
         self.n_workers = n_workers
         self.broken = False
-        self._lock = threading.Lock()
-        self._releases: list[tuple[Any, ...]] = []
+        # Reentrant: close() takes it too, and is called while a request holds it.
+        self._lock = threading.RLock()
+        # Finalizers append here from any thread, also during a request of their own thread,
+        # so it is a deque (atomic appends and pops), not something behind the lock.
+        self._releases: collections.deque[tuple[Any, ...]] = collections.deque()
         self._connections: list[Connection] = []
         self._processes: list[subprocess.Popen[bytes]] = []
         # A fresh interpreter that imports this module only. (multiprocessing's spawn would run
         # the caller's main script again in the child, which fails in a script without an
         # ``if __name__ == "__main__"`` guard.) It inherits this process's import path, and its
-        # BLAS starts with ``threads_per_worker`` threads.
+        # BLAS starts with ``threads_per_worker`` threads. Its own session: a Ctrl-C at the
+        # terminal is the main process's to handle, even while the worker is still importing.
         environment = dict(os.environ)
         environment.update({name: str(threads_per_worker) for name in THREAD_VARIABLES})
         environment["PYTHONPATH"] = os.pathsep.join(path for path in sys.path if path)
         for _ in range(n_workers):
             mine, theirs = socket.socketpair()
-            code = f"from pneu_ros.optimize.target_workers import serve; serve({theirs.fileno()})"
+            code = f"from pneu_ros.optimize.target_workers import serve; serve({theirs.fileno()}, {os.getpid()})"
             process = subprocess.Popen([sys.executable, "-c", code], pass_fds=(theirs.fileno(),), env=environment,
-                                       stdin=subprocess.DEVNULL)
+                                       stdin=subprocess.DEVNULL, start_new_session=True)
             theirs.close()
             self._connections.append(Connection(mine.detach()))
             self._processes.append(process)
 
     def release(self, *release: Any) -> None:
         """Have every worker drop an objective (``"drop", uid``) or a state (``"forget", uid, key``)
-        with its next request (called by finalizers: it only appends to a list)."""
+        with its next request (called by finalizers: it only appends to a deque)."""
         self._releases.append(release)
 
     def run(self, requests: dict[int, tuple[str, tuple[Any, ...]]]) -> dict[int, Any]:
-        """Send ``{worker: (command, arguments)}`` to the workers at once; return their replies."""
+        """Send ``{worker: (command, arguments)}`` to the workers at once; return their replies.
+
+        An exception a worker raised is raised here (the workers stay in service); a worker that
+        died, or an interruption between a request and its reply, stops them all."""
         with self._lock:
             if self.broken:
-                raise WorkerError("the target workers were interrupted in a request and are stopped")
-            releases, self._releases = self._releases, []
+                raise WorkerError("the target workers are stopped")
+            releases = []
+            while self._releases:  # each release goes to every worker, in this batch
+                releases.append(self._releases.popleft())
             try:
-                return self._exchange(requests, releases)
-            except WorkerError:
-                raise
+                replies, failure = self._exchange(requests, releases)
             except BaseException:
-                # Interrupted between a request and its reply (Ctrl-C): the replies still to come
-                # would answer the next request. Stop these workers; new ones start on next use.
-                self.broken = True
+                # Interrupted between a request and its reply (Ctrl-C), or a worker is gone: the
+                # replies still to come would answer the next request. Stop these workers; new
+                # ones start on next use.
                 self.close(wait=0.0)
                 raise
+            if failure is not None:
+                raise failure
+            return replies
 
     def _exchange(self, requests: dict[int, tuple[str, tuple[Any, ...]]], releases: list[tuple[Any, ...]]
-                  ) -> dict[int, Any]:
+                  ) -> tuple[dict[int, Any], Exception | None]:
+        """One request per worker and every reply; the first exception a worker reported."""
         for worker, (command, arguments) in requests.items():
             try:
                 self._connections[worker].send((releases, command, arguments))
             except (BrokenPipeError, OSError) as error:
-                self.broken = True
-                self.close()
                 raise WorkerError(f"target worker {worker} is gone ({error})") from None
         replies = {}
-        failure: BaseException | None = None
+        failure: Exception | None = None
+        dead = None
         for worker in requests:
             try:
                 status, reply = self._connections[worker].recv()
             except (EOFError, OSError):
-                self.broken = True  # the others are stopped below; new ones start on next use
-                failure = failure or WorkerError(f"target worker {worker} died "
-                                                 f"(exit code {self._processes[worker].poll()})")
+                dead = dead or WorkerError(f"target worker {worker} died (exit code {self._processes[worker].poll()})")
                 continue
             if status == "error":
                 raised, text = reply
@@ -258,11 +286,9 @@ class TargetWorkers:
                 failure = failure or (raised if isinstance(raised, Exception) and not isinstance(raised, KeyError)
                                       else WorkerError(f"target worker {worker} failed:\n{text}"))
             replies[worker] = reply
-        if self.broken:
-            self.close()
-        if failure is not None:
-            raise failure
-        return replies
+        if dead is not None:
+            raise dead
+        return replies, failure
 
     def broadcast(self, command: str, *arguments: Any) -> list[Any]:
         """The same request to every worker; their replies in worker order."""
@@ -270,21 +296,36 @@ class TargetWorkers:
         return [replies[w] for w in range(self.n_workers)]
 
     def close(self, wait: float = 5.0) -> None:
-        """Stop the workers: each gets ``wait`` s to finish what it is doing, then is killed."""
-        for connection in self._connections:
-            try:
-                connection.send(([], "stop", ()))
-            except (BrokenPipeError, OSError):
-                pass
-        for process in self._processes:
-            try:
-                process.wait(timeout=wait)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait(timeout=5)
-        for connection in self._connections:
-            connection.close()
+        """Stop the workers: each gets ``wait`` s to finish what it is doing, then is killed.
+
+        Without the lock within a second (another thread is in a long request, as at exit with a
+        daemon thread designing), the workers are killed at once."""
+        locked = self._lock.acquire(timeout=1.0)
+        try:
+            self.broken = True
+            for connection in self._connections if locked else ():
+                try:
+                    connection.send(([], "stop", ()))
+                except (BrokenPipeError, OSError):
+                    pass
+            for process in self._processes:
+                try:
+                    process.wait(timeout=wait if locked else 0.0)
+                except subprocess.TimeoutExpired:
+                    process.kill()
+                    process.wait(timeout=5)
+            for connection in self._connections if locked else ():
+                connection.close()
+            self._connections, self._processes = [], []
+        finally:
+            if locked:
+                self._lock.release()
+
+    def forget_in_fork(self) -> None:
+        """In a forked child: these workers belong to the parent; never talk to them from here."""
+        self.broken = True
         self._connections, self._processes = [], []
+        self._lock = threading.RLock()
 
 
 _SHARED: dict[tuple[int, int], TargetWorkers] = {}
@@ -301,6 +342,19 @@ def shared_workers(n_workers: int) -> TargetWorkers:
         if workers is None or workers.broken:
             workers = _SHARED[(n_workers, threads)] = TargetWorkers(n_workers, threads)
         return workers
+
+
+def _after_fork_in_child() -> None:
+    """A forked child (a multiprocessing pool, say) inherits the parent's sockets: it must start
+    workers of its own rather than interleave its requests with the parent's."""
+    global _SHARED_LOCK
+    for workers in _SHARED.values():
+        workers.forget_in_fork()
+    _SHARED.clear()
+    _SHARED_LOCK = threading.Lock()
+
+
+os.register_at_fork(after_in_child=_after_fork_in_child)
 
 
 @atexit.register

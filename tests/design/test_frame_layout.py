@@ -146,3 +146,29 @@ def test_search_keeps_the_requested_spacing_when_it_meets_the_targets() -> None:
     assert frame.metrics["stripe_spacing_factor"] == [1.0]
     off = build_frame_from_layout(make_synthetic_layout("stretch"), FrameParams(spacing_search=0.0))
     assert off.metrics["spacing_search"][0]["tried"] == [frame.metrics["spacing_search"][0]["tried"][0]]
+
+
+def test_the_stripe_pattern_does_not_depend_on_the_sign_the_eigen_solver_returns(monkeypatch) -> None:
+    """An eigenvector's sign is arbitrary (ARPACK's followed the BLAS thread count); a flipped
+    one would shift every stripe by half a period and lay the frame out anew."""
+    import scipy.sparse.linalg as spla
+
+    from pneu_ros.design.frame import quads
+    from pneu_ros.mesh.primitives import cylinder_surface
+
+    vertices, faces = cylinder_surface(0.01, 0.03, 0.002)
+    # Lines around the cylinder (the tangent e_z x n of each vertex).
+    radial = vertices * np.array([1.0, 1.0, 0.0])
+    line_field = np.cross(np.array([0.0, 0.0, 1.0]), radial)
+    norms = np.linalg.norm(line_field, axis=1)
+    line_field = np.where(norms[:, None] > 1e-9, line_field / np.maximum(norms, 1e-300)[:, None], [1.0, 0.0, 0.0])
+    phase, _, _ = quads.stripe_phase(vertices, faces, line_field, 0.004)
+    solve = spla.eigsh
+
+    def flipped(*args, **kwargs):  # type: ignore[no-untyped-def]
+        values, vectors = solve(*args, **kwargs)
+        return values, -vectors
+
+    monkeypatch.setattr(quads.spla, "eigsh", flipped)
+    flipped_phase, _, _ = quads.stripe_phase(vertices, faces, line_field, 0.004)
+    assert np.allclose(np.exp(1j * flipped_phase), np.exp(1j * phase), atol=1e-9)

@@ -77,7 +77,9 @@ def test_a_two_target_design_in_workers_matches_the_serial_one_and_leaves_nothin
     problem, params = two_target_problem
     params = dataclasses.replace(params, max_iterations=6)
     serial = optimize_problem(problem, params, quiet=True)
+    before = sum(shared_workers(2).broadcast("cpu"))
     parallel = optimize_problem(problem, _parallel(params), quiet=True)
+    assert sum(shared_workers(2).broadcast("cpu")) - before > 0.1  # the workers did the solves
     assert parallel.iterations == serial.iterations
     assert np.allclose(parallel.pressures, serial.pressures, rtol=1e-6, atol=0)
     assert np.allclose(parallel.beta, serial.beta, rtol=1e-6, atol=1e-9)
@@ -86,6 +88,32 @@ def test_a_two_target_design_in_workers_matches_the_serial_one_and_leaves_nothin
     gc.collect()
     # Every state and objective the run made is gone from the workers too.
     assert shared_workers(2).broadcast("count") == [(0, 0), (0, 0)]
+
+
+def test_the_workers_drop_each_state_the_main_process_drops(two_target_problem) -> None:
+    problem, params = two_target_problem
+    objective = PneumaticObjective(problem, _parallel(params))
+    logits = np.zeros(problem.materials.n_groups)
+    states = [objective.solve_state(logits, s * PRESSURES, np.tile(np.eye(3), (2, 1, 1)), np.zeros((2, 3)))
+              for s in (0.5, 1.0, 1.5)]
+    assert all(state is not None for state in states)
+    workers = shared_workers(2)
+    assert workers.broadcast("count") == [(3, 1), (3, 1)]
+    del states[1]
+    gc.collect()
+    assert workers.broadcast("count") == [(2, 1), (2, 1)]
+    # A trial retracts from the state it was linearized at, not from another one the workers hold.
+    base = states[1]
+    linearization, _ = objective.linearize(base)
+    step = np.zeros(objective.n_unknowns)
+    trial = objective.retract(base, step, linearization)
+    assert trial is not None
+    # A zero step from the right base starts at its equilibrium: no Newton step is needed.
+    assert [e.newton_iterations for e in trial.equilibria] == [0, 0]
+    with pytest.raises(ValueError, match="not this state's"):
+        objective.retract(states[0], step, linearization)
+    objective.close()
+    assert workers.broadcast("count") == [(0, 0), (0, 0)]
 
 
 def test_a_failed_or_dead_worker_is_reported_and_replaced(two_target_problem) -> None:
@@ -98,6 +126,9 @@ def test_a_failed_or_dead_worker_is_reported_and_replaced(two_target_problem) ->
     with pytest.raises(WorkerError, match="target worker 0 failed"):
         objective.linearize(state)
     workers = shared_workers(2)
+    with pytest.raises(AttributeError):  # a worker's own exception, raised here ...
+        workers.broadcast("no such command", objective._uid)
+    assert not workers.broken and workers.broadcast("count")  # ... leaves the workers in service
     workers._processes[1].kill()
     workers._processes[1].wait()
     with pytest.raises(WorkerError, match="target worker 1 (died|is gone)"):

@@ -150,6 +150,11 @@ def stripe_phase(vertices: np.ndarray, faces: np.ndarray, line_field: np.ndarray
         _, vec = spla.eigsh(energy, k=1, M=mass, sigma=shift, which="LM", v0=start)
     except (RuntimeError, spla.ArpackNoConvergence) as exc:
         raise InputError(f"chamber surface: stripe pattern eigen-solve failed ({exc})") from None
+    # An eigenvector's sign is arbitrary, and ARPACK's follows round-off (the BLAS thread count
+    # flipped it on the coarse heart). -psi shifts every stripe by half a period and lays the
+    # frame out anew, so the sign is fixed here: psi's overlap with the fixed start vector is > 0.
+    if float(start @ (mass @ vec[:, 0])) < 0:
+        vec = -vec
     psi = vec[0::2, 0] + 1j * vec[1::2, 0]
     phase = np.angle(psi)
     directed: dict[tuple[int, int], tuple[float, int]] = {}
