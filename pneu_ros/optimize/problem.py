@@ -610,7 +610,8 @@ class PneumaticObjective:
         if workers is not None:
             if state.key is None:
                 raise ValueError("linearize: this state was not solved by the target workers")
-            jobs = self._jobs(range(self.n_targets))
+            # The residuals go along: the workers need them for Jᵀr and need not compute them again.
+            jobs = self._jobs(list(enumerate(residuals)))
             replies = workers.run({w: ("linearize", (self._uid, state.key, state.rotations, state.translations, job))
                                    for w, job in jobs.items()})
             for j, block, block_gradient, was_indefinite in (item for reply in replies.values() for item in reply):

@@ -85,16 +85,12 @@ class _WorkerObjective:
         self.objective = objective
         self.states: dict[int, _StateCopy] = {}
 
-    def _state(self, copy: _StateCopy, rotations: NDArray[np.float64] | None = None,
-               translations: NDArray[np.float64] | None = None) -> Any:
+    def _state(self, copy: _StateCopy, rotations: NDArray[np.float64], translations: NDArray[np.float64]) -> Any:
         """A :class:`State` holding this worker's targets (the others' slots are None)."""
         from .problem import State
 
-        objective = self.objective
-        k = objective.n_targets
-        return State(copy.logits, copy.scaled_pressures,
-                     np.tile(np.eye(3), (k, 1, 1)) if rotations is None else rotations,
-                     np.zeros((k, 3)) if translations is None else translations,
+        k = self.objective.n_targets
+        return State(copy.logits, copy.scaled_pressures, rotations, translations,
                      [copy.equilibria.get(j) for j in range(k)],  # type: ignore[misc]
                      copy.model, [copy.factors.get(j) for j in range(k)])
 
@@ -126,17 +122,20 @@ class _WorkerObjective:
         return self.solve(key, logits, scaled_pressures, guesses, trial=True)
 
     def linearize(self, key: int, rotations: NDArray[np.float64], translations: NDArray[np.float64],
-                  jobs: Sequence[int]) -> list[tuple[int, NDArray[np.float64], NDArray[np.float64], bool]]:
+                  jobs: Sequence[tuple[int, NDArray[np.float64]]]
+                  ) -> list[tuple[int, NDArray[np.float64], NDArray[np.float64], bool]]:
+        """Per job ``(j, target j's residual, computed by the main process)``: JᵀJ, Jᵀr and
+        whether the Hessian needed the LU fallback."""
         objective = self.objective
         copy = self.states[key]
         state = self._state(copy, rotations, translations)
         out = []
-        for j in jobs:
+        for j, residual in jobs:
             factor, indefinite = objective._factorize(j, state)
             rhs = objective._right_hand_sides(j, state)
             jacobian = objective.target_jacobian(j, state, factor, rhs)
             copy.linear[j] = (factor, rhs)
-            out.append((j, jacobian.T @ jacobian, jacobian.T @ objective.residual(state, j), indefinite))
+            out.append((j, jacobian.T @ jacobian, jacobian.T @ residual, indefinite))
         return out
 
 
