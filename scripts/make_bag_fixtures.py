@@ -33,10 +33,11 @@ CHAMBERS = ("chamber_0", "chamber_1")
 TARGETS = ("bend_left", "bend_right", "expand")
 PRESSURES = np.array([[24e3, 0.0], [0.0, 24e3], [18e3, 18e3]])  # Pa gauge, (targets, chambers)
 SEQUENCE = [0, 1, 2, -1, 1, 0, 2, 2, -1, 0]  # target indices; -1 is rest
-# 1.6 s between pose targets: longer than the 1.5 s full vent and every pulse, so no command is
-# cut short by the next one and the golden stream does not depend on playback jitter (a cut-short
-# pulse is credited for the time it ran, which varies by the ms from one playback to the next).
-STEP_NS = 1_600_000_000
+# 3 s between pose targets: the 1.5 s full vent (the longest pulse) plus 1.5 s of slack, so no
+# command is cut short by the next one and the golden stream does not depend on delivery jitter (a
+# cut-short pulse is credited for the time it ran, which varies from one playback to the next).
+# With 1.6 s, a target handled 0.1 s late under CI load once met the next one almost at once.
+STEP_NS = 3_000_000_000
 START_NS = 1_000_000_000
 
 FIXTURE_SUPPLY_PRESSURE = 50e3  # Pa gauge
