@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_target_workers.py [--edge-mm 1.6] [--iterations 8] [--repeats 3]
 
-A two-target design: the optimizer tests' two-chamber cylinder (tests/optimize/conftest.py),
+A two-target design: the optimizer tests' two-chamber cylinder (tests/cylinder_designs.py),
 whose targets are a known design inflated in one chamber each (0.3 E_soft). Levenberg–Marquardt
 runs ``--iterations`` iterations from the default start, once with ``optimize.target_processes``
 1 and once with 2, alternately ``--repeats`` times (the machine's speed drifts between runs; an
@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import importlib.util
 import os
 import sys
 import time
@@ -25,28 +24,21 @@ from typing import Any
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+from cylinder_designs import two_chamber_design, with_known_targets  # noqa: E402
+
 PRESSURES = np.array([[0.3, 0.0], [0.0, 0.3]])  # p / E_soft: each target inflates one chamber
 
 
 def _problem(edge_mm: float) -> tuple[Any, Any]:
     """The two-chamber cylinder's problem with two targets made by a known design, and its params."""
-    spec = importlib.util.spec_from_file_location("optimize_fixtures", ROOT / "tests" / "optimize" / "conftest.py")
-    assert spec is not None and spec.loader is not None
-    fixtures = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(fixtures)
     from pneu_ros.optimize import OptimizeParams, design_problem
-    from pneu_ros.optimize.problem import PneumaticObjective
 
-    design, fixed = fixtures.two_chamber_design(edge=edge_mm * 1e-3)
+    design, fixed = two_chamber_design(edge=edge_mm * 1e-3)
     params = OptimizeParams(hausdorff_samples=4000, target_processes=1)
     problem = design_problem(design, params, fixed=fixed)
-    objective = PneumaticObjective(problem, params)
-    known = objective.solve_state(np.linspace(-6.0, -2.0, objective.n_groups), PRESSURES,
-                                  np.tile(np.eye(3), (2, 1, 1)), np.zeros((2, 3)))
-    if known is None:
-        raise RuntimeError("the known design has no equilibrium")
-    targets = tuple(e.x[: problem.n_outer] for e in known.equilibria)
-    return dataclasses.replace(problem, targets=targets), params
+    return with_known_targets(problem, params, np.linspace(-6.0, -2.0, design.n_groups), PRESSURES), params
 
 
 def main() -> int:

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
-import importlib.util
 import multiprocessing
 import os
 import sys
@@ -27,19 +26,19 @@ from typing import Any
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+from cylinder_designs import two_chamber_design  # noqa: E402
+
 PRESSURE = 60e3  # Pa gauge, in one chamber per target
 
 
 def _design(edge_mm: float) -> Any:
-    """The two-chamber cylinder of tests/optimize/conftest.py and its objective."""
-    spec = importlib.util.spec_from_file_location("optimize_fixtures", ROOT / "tests" / "optimize" / "conftest.py")
-    assert spec is not None and spec.loader is not None
-    fixtures = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(fixtures)
+    """The two-chamber cylinder of tests/cylinder_designs.py and its objective."""
     from pneu_ros.optimize.optimizer import design_problem
     from pneu_ros.optimize.problem import PneumaticObjective
 
-    design, _fixed = fixtures.two_chamber_design(edge=edge_mm * 1e-3)
+    design, _fixed = two_chamber_design(edge=edge_mm * 1e-3)
     return PneumaticObjective(design_problem(design))
 
 

@@ -9,7 +9,7 @@ Organic bodies are iso-surfaces of smooth signed-distance fields, contoured by m
 (PyMCubes), so they carry its uneven, sliver-prone triangles, as scans do. A bulge moves the
 surface along the field's gradient (a smooth normal), by ``amplitude * exp(-|x - c|^2 / 2σ^2)``.
 
-``tests/test_user_corpus.py`` runs a fast subset; ``benchmarks/bench_user_meshes.py`` designs
+``tests/design/test_user_corpus.py`` runs a fast subset; ``benchmarks/bench_user_meshes.py`` designs
 every shape and prints the table of benchmarks/README.md.
 """
 
@@ -193,13 +193,18 @@ def figure_in_metres() -> CorpusShape:
                        tuple(t * 1e-3 for t in shape.targets), shape.target_names, units="m")
 
 
-def figure_two_poses() -> CorpusShape:
-    field = _figure_field()
-    v, f = _contour(field, 2.0)
+def _bulges(name: str, kind: str, field: Field, spacing: float, centres: list[tuple[float, ...]], sigma: float,
+            amplitude: float, target_names: tuple[str, ...]) -> CorpusShape:
+    """The field's contour with one target per bulge centre (mm)."""
+    v, f = _contour(field, spacing)
     normals = _gradient(field, v)
-    return CorpusShape("figure-two-poses", "two bulges, one each side", v, f,
-                       (_bulge(v, normals, (0, -18, 0), 10.0, 3.5), _bulge(v, normals, (0, 18, 0), 10.0, 3.5)),
-                       ("front", "back"))
+    return CorpusShape(name, kind, v, f, tuple(_bulge(v, normals, c, sigma, amplitude) for c in centres),
+                       target_names)
+
+
+def figure_two_poses() -> CorpusShape:
+    return _bulges("figure-two-poses", "two bulges, one each side", _figure_field(), 2.0,
+                   [(0, -18, 0), (0, 18, 0)], 10.0, 3.5, ("front", "back"))
 
 
 def eared_head() -> CorpusShape:
@@ -210,9 +215,14 @@ def eared_head() -> CorpusShape:
                        (_bulge(v, _gradient(field, v), (0, -22, -5), 10.0, 3.5),), ("cheek",))
 
 
+def _fish_field() -> Field:
+    """A fish: a 90 x 24 x 36 mm body with a dorsal and a tail fin 4-5 mm thick."""
+    return _smooth_union([_ellipsoid((0, 0, 0), (45, 12, 18)), _ellipsoid((-5, 0, 20), (16, 2.2, 9)),
+                          _ellipsoid((-48, 0, 0), (8, 2.0, 14))], 3.0)
+
+
 def fish() -> CorpusShape:
-    field = _smooth_union([_ellipsoid((0, 0, 0), (45, 12, 18)), _ellipsoid((-5, 0, 20), (16, 2.2, 9)),
-                           _ellipsoid((-48, 0, 0), (8, 2.0, 14))], 3.0)
+    field = _fish_field()
     v, f = _contour(field, 1.2)
     return CorpusShape("fish", "thin fins (4-5 mm thick)", v, f,
                        (_bulge(v, _gradient(field, v), (10, -12, 0), 12.0, 3.0),), ("flank",))
@@ -321,9 +331,50 @@ def seamed_ball() -> CorpusShape:
                        (_bulge(v, unit, (0, -30, 0), 12.0, 4.0),), ("bulge",))
 
 
+# --- several poses per shape: what a user who drives a sequence hands over ---------------------
+
+def _mirror_x(vertices: NDArray[np.float64]) -> NDArray[np.float64]:
+    return vertices * np.array([-1.0, 1.0, 1.0])
+
+
+def bar_two_bends() -> CorpusShape:
+    """A bar that bends either way: two one-sided bends of 20 degrees, mirror images."""
+    v, f = _box_grid((26.0, 26.0, 70.0), (8, 8, 20))
+    return CorpusShape("bar-two-bends", "two poses: bends to either side", v, f,
+                       (_one_sided_bend(v, 13.0, 20.0), _mirror_x(_one_sided_bend(_mirror_x(v), 13.0, 20.0))),
+                       ("bend-right", "bend-left"))
+
+
+def fish_two_flanks() -> CorpusShape:
+    """The fish with a bulge on either flank: two chambers in a 24 mm thin body."""
+    return _bulges("fish-two-flanks", "two poses, one each flank of a thin body", _fish_field(), 1.3,
+                   [(10, -12, 0), (10, 12, 0)], 12.0, 3.0, ("flank-left", "flank-right"))
+
+
+def ring_three_bulges() -> CorpusShape:
+    """The ring with three poses, a bulge on its top at 0, 120 and 240 degrees."""
+    centres = [(32 * np.cos(a), 32 * np.sin(a), 13.0) for a in np.radians([0.0, 120.0, 240.0])]
+    return _bulges("ring-three-bulges", "three poses on a genus-1 shape", _torus(32.0, 13.0), 1.6, centres, 11.0, 3.5,
+                   ("at-0", "at-120", "at-240"))
+
+
+def starfish_two_arms() -> CorpusShape:
+    """The starfish with two poses: the top of one arm or of another bulges up."""
+    shape = starfish()
+    v = shape.rest
+    import trimesh
+
+    normals = np.asarray(trimesh.Trimesh(v, shape.faces, process=False).vertex_normals)
+    arms = np.radians([0.0, 144.0])
+    targets = tuple(_bulge(v, normals, (30 * np.cos(a), 30 * np.sin(a), 8), 9.0, 3.0) for a in arms)
+    return CorpusShape("starfish-two-arms", "two poses on long, stretched triangles", v, shape.faces, targets,
+                       ("arm-0", "arm-2"))
+
+
 SHAPES: dict[str, Callable[[], CorpusShape]] = {
     "figure": figure, "figure-two-poses": figure_two_poses, "dense-figure": dense_figure,
     "figure-in-metres": figure_in_metres, "eared-head": eared_head, "fish": fish, "ring": ring,
     "starfish": starfish, "bent-box": bent_box, "skinny-bar": skinny_bar, "quad-bar": quad_bar,
-    "seamed-ball": seamed_ball,
+    "seamed-ball": seamed_ball, "bar-two-bends": bar_two_bends, "fish-two-flanks": fish_two_flanks,
+    "ring-three-bulges": ring_three_bulges, "starfish-two-arms": starfish_two_arms,
 }

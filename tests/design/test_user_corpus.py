@@ -38,14 +38,18 @@ def test_every_shape_is_read_cleaned_and_accepted(name, tmp_path) -> None:
         assert len(faces) == 2 * len(shape.faces)  # each quad became two triangles
 
 
-@pytest.mark.parametrize("name", ["seamed-ball", "skinny-bar", "quad-bar", "starfish"])
+# Shapes whose poses move disjoint parts: each pose needs a chamber of its own.
+ONE_CHAMBER_PER_POSE = ("bar-two-bends", "starfish-two-arms")
+
+
+@pytest.mark.parametrize("name", ["seamed-ball", "skinny-bar", "quad-bar", "starfish", *ONE_CHAMBER_PER_POSE])
 def test_small_shapes_get_through_the_target_deformation_and_chambers(name, tmp_path) -> None:
     shape = SHAPES[name]()
     rest_path, target_paths = shape.write(tmp_path)
     rest, faces, targets, names = read_design_inputs(rest_path, target_paths, units=shape.units)
     params = build_params(ChamberParams, load_design_config().get("chambers"), "chambers")
     layout = build_chamber_layout(rest, faces, targets, params, target_names=names, quiet=True)
-    assert layout.n_chambers >= 1
+    assert layout.n_chambers == len(targets) if name in ONE_CHAMBER_PER_POSE else layout.n_chambers >= 1
     assert layout.min_wall_thickness >= params.wall_thickness - 1e-4
 
 

@@ -4,6 +4,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from cylinder_designs import with_known_targets
 
 from pneu_ros.optimize import OptimizeParams, design_problem, optimize_problem
 from pneu_ros.optimize.materials import logit, sigmoid
@@ -20,13 +21,10 @@ def _known_target_problem(small_design, params: OptimizeParams):
     rng = np.random.default_rng(7)
     true_logits = rng.uniform(-3.0, 0.0, size=objective.n_groups)
     true_pressure = 0.5 * params.youngs_modulus_soft  # half of E_soft (505 kPa by default)
-    known = objective.solve_state(true_logits, np.array([[true_pressure / objective.pressure_scale]]),
-                                  np.eye(3)[None], np.zeros((1, 3)))
-    assert known is not None
-    target = known.equilibria[0].x[: problem.n_outer]
-    moved = np.linalg.norm(target - design.mesh.vertices[: problem.n_outer], axis=1).max()
+    problem = with_known_targets(problem, params, true_logits, np.array([[true_pressure / objective.pressure_scale]]))
+    moved = np.linalg.norm(problem.targets[0] - design.mesh.vertices[: problem.n_outer], axis=1).max()
     assert moved > 5e-3 * objective.length  # a real deformation, not a rest-shape match
-    return dataclasses.replace(problem, targets=(target,)), true_logits, true_pressure
+    return problem, true_logits, true_pressure
 
 
 def test_known_design_is_recovered_to_hausdorff_1e_3(small_design) -> None:
@@ -73,13 +71,11 @@ def test_two_targets_of_a_known_two_chamber_design_are_recovered_to_1e_3(small_t
     # would move the surface by less than 5e-3 of the diagonal.
     true_logits = rng.uniform(-6.0, -2.0, size=objective.n_groups)
     true_pressures = np.array([[0.5, 0.0], [0.0, 0.5]])  # p / E_soft per target and chamber
-    known = objective.solve_state(true_logits, true_pressures, np.tile(np.eye(3), (2, 1, 1)), np.zeros((2, 3)))
-    assert known is not None
-    targets = tuple(e.x[: problem.n_outer] for e in known.equilibria)
+    problem = with_known_targets(problem, params, true_logits, true_pressures)
+    targets = problem.targets
     rest = design.mesh.vertices[: problem.n_outer]
     assert all(np.linalg.norm(t - rest, axis=1).max() > 5e-3 * objective.length for t in targets)
     assert np.linalg.norm(targets[0] - targets[1], axis=1).max() > 5e-3 * objective.length  # two poses
-    problem = dataclasses.replace(problem, targets=targets)
     result = optimize_problem(problem, params, quiet=True)
     assert min(result.log[0]["hausdorff"]) > 5e-3
     assert max(result.hausdorff) <= 1e-3, result.hausdorff

@@ -5,6 +5,7 @@ import gc
 
 import numpy as np
 import pytest
+from cylinder_designs import with_known_targets
 
 from pneu_ros.errors import InputError
 from pneu_ros.optimize import OptimizeParams, design_problem, optimize_problem
@@ -21,11 +22,7 @@ def two_target_problem(small_two_chamber_design):
     design, fixed = small_two_chamber_design
     params = OptimizeParams(max_iterations=40, hausdorff_samples=4000)
     problem = design_problem(design, params, fixed=fixed)
-    objective = PneumaticObjective(problem, params)
-    known = objective.solve_state(np.linspace(-6.0, -2.0, objective.n_groups), PRESSURES,
-                                  np.tile(np.eye(3), (2, 1, 1)), np.zeros((2, 3)))
-    assert known is not None
-    return dataclasses.replace(problem, targets=tuple(e.x[: problem.n_outer] for e in known.equilibria)), params
+    return with_known_targets(problem, params, np.linspace(-6.0, -2.0, design.n_groups), PRESSURES), params
 
 
 def _parallel(params: OptimizeParams) -> OptimizeParams:
