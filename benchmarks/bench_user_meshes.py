@@ -6,8 +6,10 @@ Each shape is written to OBJ files as a user would hand them over (seams, quads,
 in), read by :func:`pneu_ros.design.pipeline.read_design_inputs` (cleaning and checks: the
 "set-up" column), then designed with the default configuration. A shape the feasibility
 check of Sec. 4.2 refuses is a row too, with its reason. Prints a Markdown table: vertices
-and tets, seconds per stage, optimizer iterations, the Hausdorff distance per target relative
-to the bounding-box diagonal, and whether it meets issue 15's bound of 2e-2.
+and tets, seconds per stage, optimizer iterations and why the optimizer stopped, the strength
+penalty's share of the final objective (the strength limit is on in ``pneu design``), the
+Hausdorff distance per target relative to the bounding-box diagonal, and whether it meets
+issue 15's bound of 2e-2.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from user_corpus import SHAPES  # noqa: E402
 from pneu_ros.config import load_design_config  # noqa: E402
 from pneu_ros.design.pipeline import read_design_inputs, run_design_pipeline  # noqa: E402
 from pneu_ros.errors import InputError, RefusedError  # noqa: E402
+from pneu_ros.optimize.bundle import strength_limit_line  # noqa: E402
 
 HAUSDORFF_BOUND = 2e-2
 
@@ -60,7 +63,12 @@ def run_shape(name: str, directory: Path, overrides: list[str]) -> dict[str, obj
         row["refused"] = " ".join(str(exc).split())
         return row | {"stages": stages}
     table = content["table1"]
-    row |= {"stages": stages, "iterations": table["n_iteration"], "hausdorff": table["hausdorff"]}
+    optimization = content["optimization"]
+    # The strength penalty's share of the objective: what the limit held the design back by.
+    strength_share = (optimization.get("strength_term") or 0.0) / max(optimization.get("objective") or 0.0, 1e-300)
+    row |= {"stages": stages, "iterations": table["n_iteration"], "hausdorff": table["hausdorff"],
+            "stop": optimization["stop_reason"], "strength_share": strength_share,
+            "held_back": strength_limit_line(content) is not None}
     return row
 
 
@@ -84,8 +92,8 @@ def main(argv: list[str]) -> int:
                 rows.append({"shape": name, "kind": SHAPES[name].__doc__ or "", "error": " ".join(str(exc).split())})
     print(f"load average {os.getloadavg()[0]:.1f}, {os.cpu_count()} cores")
     print("| shape | what makes it hard | #vert | #tet | set-up (s) | chambers (s) | frame (s) | optimize (s) | "
-          "#iteration | Hausdorff | met (<= 2e-2) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "#iteration | stop | strength share | Hausdorff | met (<= 2e-2) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     failed = 0
     for row in rows:
         stages = row.get("stages", {})
@@ -94,13 +102,16 @@ def main(argv: list[str]) -> int:
                  f"{row['setup']:.1f}" if "setup" in row else "-"]
         cells += [f"{stages[s]:.1f}" if s in stages else "-" for s in ("chambers", "frame", "optimize")]
         if "error" in row or "refused" in row:
-            cells += ["-", str(row.get("error", row.get("refused"))), "refused" if "refused" in row else "**error**"]
+            cells += ["-", "-", "-", str(row.get("error", row.get("refused"))),
+                      "refused" if "refused" in row else "**error**"]
             failed += "error" in row
         else:
             hausdorff = list(row["hausdorff"])  # type: ignore[call-overload]
             met = max(hausdorff) <= HAUSDORFF_BOUND
             failed += not met
-            cells += [str(row["iterations"]), ", ".join(f"{h:.2e}" for h in hausdorff), "yes" if met else "**no**"]
+            share = f"{100 * float(row['strength_share']):.0f} %" + (" (holds it back)" if row["held_back"] else "")
+            cells += [str(row["iterations"]), str(row["stop"]), share, ", ".join(f"{h:.2e}" for h in hausdorff),
+                      "yes" if met else "**no**"]
         print("| " + " | ".join(cells) + " |")
     return 1 if failed else 0
 

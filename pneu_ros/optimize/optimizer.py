@@ -12,8 +12,9 @@ a projection, and the step limits (``max_logit_step``, ``max_pressure_step``) by
 :math:`x + (\partial x/\partial\theta)\,\delta` (a warm start). A step is accepted only if it
 lowers the objective; otherwise λ grows and the step is recomputed from the same
 factorizations (and the same eigendecomposition). λ follows Nielsen's gain-ratio rule. The
-run stops when an accepted step's relative decrease is below ``relative_decrease_tolerance``
-(unless a step limit shortened it), when ``||J^T r||_inf`` is below ``gradient_tolerance``,
+run stops when an accepted step's relative decrease, and the decrease the Gauss–Newton model
+predicted for it, are both below ``relative_decrease_tolerance`` (unless a step limit shortened
+it), when ``||J^T r||_inf`` is below ``gradient_tolerance``,
 at ``max_iterations``, or after ``max_rejections`` rejected steps in a row.
 """
 
@@ -138,7 +139,7 @@ def optimize_problem(problem: DesignProblem, params: OptimizeParams = OptimizePa
             bases = ([] if probe is None else [probe]) + [(state, value)]
             accepted = None
             # The best trial from the probe that lowers the probe's own objective (see below).
-            off_rest: tuple[Any, float, Any, bool, float] | None = None
+            off_rest: tuple[Any, float, Any, bool, float, float] | None = None
             rejections = 0
             start_damping = damping
             gradient_small = False
@@ -168,6 +169,8 @@ def optimize_problem(problem: DesignProblem, params: OptimizeParams = OptimizePa
                     step, damping, limited = steps.step(damping)
                     used = damping
                     predicted = -float(2.0 * g @ step + step @ h @ step)
+                    # The Gauss–Newton model's relative decrease, for the stopping test.
+                    predicted_decrease = predicted / base_value if base_value > 0 else 0.0
                     trial = objective.retract(base, step, linearization)
                     trial_value = objective.objective(trial) if trial is not None else float("inf")
                     if callback is not None:
@@ -175,12 +178,12 @@ def optimize_problem(problem: DesignProblem, params: OptimizeParams = OptimizePa
                                   "seconds": time.perf_counter() - start})
                     if (probe is not None and base is probe[0] and trial is not None and trial_value < base_value
                             and (off_rest is None or trial_value < off_rest[1])):
-                        off_rest = (trial, trial_value, step, limited, used)
+                        off_rest = (trial, trial_value, step, limited, used, predicted_decrease)
                     if trial is not None and trial_value < value:
                         gain = (base_value - trial_value) / predicted if predicted > 0 else 0.0
                         damping *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
                         growth = 2.0
-                        accepted = (trial, trial_value, step, limited, used)
+                        accepted = (trial, trial_value, step, limited, used, predicted_decrease)
                         break
                     damping *= growth
                     growth *= 2.0
@@ -204,17 +207,24 @@ def optimize_problem(problem: DesignProblem, params: OptimizeParams = OptimizePa
                 stop_reason = "no step lowers the objective"
                 break
             leaves_rest = accepted is off_rest
-            trial, trial_value, step, limited, used = accepted
+            trial, trial_value, step, limited, used, predicted_decrease = accepted
             decrease = (value - trial_value) / value if value > 0 else 0.0
             state, value = trial, trial_value
             iterations += 1
             log.append(_log_entry(objective, state, iterations, value, float(np.linalg.norm(step)), used,
                                   rejections, start))
+            log[-1] |= {"decrease": decrease, "predicted_decrease": predicted_decrease}
             if callback is not None:
                 callback(log[-1])
             bar.update(1)
             bar.set_postfix(objective=f"{value:.3e}", hausdorff=f"{max(log[-1]['hausdorff']):.2e}")
-            if decrease < params.relative_decrease_tolerance and not limited and not leaves_rest:
+            # As MINPACK's ftol test (Moré 1978): only when the model, too, expects less than
+            # the tolerance. A step that gained little where the model predicted much (a poor
+            # gain ratio, so λ grows) is no sign of convergence: the corpus's ring stopped after
+            # 9 iterations at 2.09e-2 on a step that gained 0.02 % where its model expected
+            # about 1 %, one step after a gain of 8 %.
+            tolerance = params.relative_decrease_tolerance
+            if decrease < tolerance and predicted_decrease < tolerance and not limited and not leaves_rest:
                 stop_reason = "relative decrease"
                 break
     if iterations:
