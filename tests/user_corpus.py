@@ -348,13 +348,13 @@ def bar_two_bends() -> CorpusShape:
 def fish_two_flanks() -> CorpusShape:
     """The fish with a bulge on either flank: two chambers in a 24 mm thin body."""
     return _bulges("fish-two-flanks", "two poses, one each flank of a thin body", _fish_field(), 1.3,
-                   [(10, -12, 0), (10, 12, 0)], 12.0, 3.0, ("flank-left", "flank-right"))
+                   [(10, -12, 0), (10, 12, 0)], 12.0, 5.0, ("flank-left", "flank-right"))
 
 
 def ring_three_bulges() -> CorpusShape:
     """The ring with three poses, a bulge on its top at 0, 120 and 240 degrees."""
     centres = [(32 * np.cos(a), 32 * np.sin(a), 13.0) for a in np.radians([0.0, 120.0, 240.0])]
-    return _bulges("ring-three-bulges", "three poses on a genus-1 shape", _torus(32.0, 13.0), 1.6, centres, 11.0, 3.5,
+    return _bulges("ring-three-bulges", "three poses on a genus-1 shape", _torus(32.0, 13.0), 2.0, centres, 11.0, 5.0,
                    ("at-0", "at-120", "at-240"))
 
 
@@ -366,7 +366,7 @@ def starfish_two_arms() -> CorpusShape:
 
     normals = np.asarray(trimesh.Trimesh(v, shape.faces, process=False).vertex_normals)
     arms = np.radians([0.0, 144.0])
-    targets = tuple(_bulge(v, normals, (30 * np.cos(a), 30 * np.sin(a), 8), 9.0, 3.0) for a in arms)
+    targets = tuple(_bulge(v, normals, (30 * np.cos(a), 30 * np.sin(a), 8), 9.0, 5.0) for a in arms)
     return CorpusShape("starfish-two-arms", "two poses on long, stretched triangles", v, shape.faces, targets,
                        ("arm-0", "arm-2"))
 
