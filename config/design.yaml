@@ -166,9 +166,8 @@ optimize:
   alpha: 0.001
   # Start: every beta 0.5 (paper); pressures start at 0 Pa gauge (one atmosphere absolute).
   initial_beta: 0.5
-  # Levenberg-Marquardt stopping: iteration limit, relative decrease of an accepted step (and
-  # of the model's prediction for it, as MINPACK's ftol), ||J^T r||_inf, and consecutive
-  # rejected steps.
+  # Levenberg-Marquardt stopping: iteration limit, relative decrease of an accepted step,
+  # ||J^T r||_inf, and consecutive rejected steps.
   max_iterations: 100
   relative_decrease_tolerance: 1.0e-3
   gradient_tolerance: 1.0e-12

@@ -12,9 +12,8 @@ a projection, and the step limits (``max_logit_step``, ``max_pressure_step``) by
 :math:`x + (\partial x/\partial\theta)\,\delta` (a warm start). A step is accepted only if it
 lowers the objective; otherwise λ grows and the step is recomputed from the same
 factorizations (and the same eigendecomposition). λ follows Nielsen's gain-ratio rule. The
-run stops when an accepted step's relative decrease, and the decrease the Gauss–Newton model
-predicted for it, are both below ``relative_decrease_tolerance`` (unless a step limit shortened
-it), when ``||J^T r||_inf`` is below ``gradient_tolerance``,
+run stops when an accepted step's relative decrease is below ``relative_decrease_tolerance``
+(unless a step limit shortened it), when ``||J^T r||_inf`` is below ``gradient_tolerance``,
 at ``max_iterations``, or after ``max_rejections`` rejected steps in a row.
 """
 
@@ -218,13 +217,11 @@ def optimize_problem(problem: DesignProblem, params: OptimizeParams = OptimizePa
                 callback(log[-1])
             bar.update(1)
             bar.set_postfix(objective=f"{value:.3e}", hausdorff=f"{max(log[-1]['hausdorff']):.2e}")
-            # As MINPACK's ftol test (Moré 1978): only when the model, too, expects less than
-            # the tolerance. A step that gained little where the model predicted much (a poor
-            # gain ratio, so λ grows) is no sign of convergence: the corpus's ring stopped after
-            # 9 iterations at 2.09e-2 on a step that gained 0.02 % where its model expected
-            # about 1 %, one step after a gain of 8 %.
-            tolerance = params.relative_decrease_tolerance
-            if decrease < tolerance and predicted_decrease < tolerance and not limited and not leaves_rest:
+            # The gain alone decides, not the model's prediction too (MINPACK's ftol test, Moré
+            # 1978): measured on the user corpus, that kept the ring going from 9 to 18
+            # iterations for 2.09e-2 -> 2.03e-2, and the bar bent either way from 14 to 36 for
+            # nothing (benchmarks/README.md, "User-like meshes").
+            if decrease < params.relative_decrease_tolerance and not limited and not leaves_rest:
                 stop_reason = "relative decrease"
                 break
     if iterations:

@@ -26,8 +26,7 @@ class OptimizeParams:
         initial_beta: β of every group at the start (paper: 0.5).
         max_iterations: Levenberg–Marquardt iteration limit.
         relative_decrease_tolerance: stop when an accepted step lowers the objective by less
-            than this fraction and the Gauss–Newton model predicted less than this too
-            (MINPACK's ftol test).
+            than this fraction.
         gradient_tolerance: stop when ||J^T r||_inf falls below this (dimensionless units).
         initial_damping: first LM damping λ, relative to the Marquardt scaling diag(J^T J).
         damping_floor: lower bound of the Marquardt scaling, as a fraction of the largest

@@ -35,12 +35,12 @@ def test_known_design_is_recovered_to_hausdorff_1e_3(small_design) -> None:
     assert start > 5e-3
     assert result.hausdorff[0] <= 1e-3
     assert result.iterations < params.max_iterations
-    # It stops once a step's decrease and the model's prediction for it are both below the
-    # tolerance (MINPACK's ftol test), and not before.
+    # It stops on the first step that gains less than the tolerance, and not before; the log
+    # has each step's gain and the Gauss–Newton model's prediction for it.
     tolerance = params.relative_decrease_tolerance
     assert result.stop_reason == "relative decrease"
-    assert result.log[-1]["decrease"] < tolerance and result.log[-1]["predicted_decrease"] < tolerance
-    assert all(max(entry["decrease"], entry["predicted_decrease"]) >= tolerance for entry in result.log[1:-1])
+    assert result.log[-1]["decrease"] < tolerance
+    assert all(entry["decrease"] >= tolerance and entry["predicted_decrease"] > 0 for entry in result.log[1:-1])
     # The log is monotone: only steps that lower the objective are accepted.
     objectives = [entry["objective"] for entry in result.log]
     # Consecutive pairs: the shifted list is one shorter by design.
