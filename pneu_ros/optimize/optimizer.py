@@ -168,7 +168,7 @@ def optimize_problem(problem: DesignProblem, params: OptimizeParams = OptimizePa
                     step, damping, limited = steps.step(damping)
                     used = damping
                     predicted = -float(2.0 * g @ step + step @ h @ step)
-                    # The Gauss–Newton model's relative decrease, for the stopping test.
+                    # The Gauss–Newton model's relative decrease from its base, for the log.
                     predicted_decrease = predicted / base_value if base_value > 0 else 0.0
                     trial = objective.retract(base, step, linearization)
                     trial_value = objective.objective(trial) if trial is not None else float("inf")
