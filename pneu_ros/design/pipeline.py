@@ -263,6 +263,11 @@ def run_design_pipeline(rest_vertices: NDArray[np.float64], faces: NDArray[np.in
             record["stages"]["frame"] = {"hash": hashes["frame"], "seconds": time.perf_counter() - start}
             say(f"frame: {design.n_groups} groups, {design.mesh.n_tets} tets in "
                 f"{record['stages']['frame']['seconds']:.1f} s")
+            if design.n_groups == 0:
+                say(f"frame: no frame: no chamber wall that carries one (away from the other chambers and the "
+                    f"always-rigid material) holds a quad edge of frame.edge_length = "
+                    f"{frame_params.edge_length * 1e3:g} mm, so the design varies the pressures only; a smaller "
+                    f"frame.edge_length may fit one")
         timings["frame"] = float(record["stages"]["frame"]["seconds"])
 
         report("optimize", 0, nan, nan)

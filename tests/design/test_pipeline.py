@@ -282,6 +282,10 @@ def test_a_chamber_too_small_for_a_frame_designs_with_pressures_only(tmp_path) -
     rest, faces, targets, names = read_design_inputs(rest_path, target_paths, units=shape.units)
     config = load_design_config(overrides=["surface.feature_angle_deg=30", "optimize.max_iterations=2",
                                            "optimize.max_pressure=0", "optimize.hausdorff_samples=2000"])
-    content = run_design_pipeline(rest, faces, targets, names, tmp_path / "design", config, quiet=True)
+    lines: list[str] = []
+    content = run_design_pipeline(rest, faces, targets, names, tmp_path / "design", config, quiet=True,
+                                  log=lines.append)
     assert content["table1"]["n_var_mat"] == 0 and "palette" not in content
+    # The console says why, and what to try.
+    assert any(line.startswith("frame: no frame:") and "frame.edge_length = 6 mm" in line for line in lines), lines
     assert content["table1"]["n_iteration"] == 2 and max(max(row) for row in content["pressures"]) > 0
