@@ -218,9 +218,9 @@ def optimize_problem(problem: DesignProblem, params: OptimizeParams = OptimizePa
             bar.update(1)
             bar.set_postfix(objective=f"{value:.3e}", hausdorff=f"{max(log[-1]['hausdorff']):.2e}")
             # The gain alone decides, not the model's prediction too (MINPACK's ftol test, Moré
-            # 1978): measured on the user corpus, that kept the ring going from 9 to 18
-            # iterations for 2.09e-2 -> 2.03e-2, and the bar bent either way from 14 to 36 for
-            # nothing (benchmarks/README.md, "User-like meshes").
+            # 1978): measured on the user corpus's ring, that doubled the iterations (9 -> 18)
+            # and its printed design came out no closer (2.17e-2 against 2.03e-2;
+            # benchmarks/README.md, "User-like meshes").
             if decrease < params.relative_decrease_tolerance and not limited and not leaves_rest:
                 stop_reason = "relative decrease"
                 break
