@@ -33,11 +33,12 @@ CHAMBERS = ("chamber_0", "chamber_1")
 TARGETS = ("bend_left", "bend_right", "expand")
 PRESSURES = np.array([[24e3, 0.0], [0.0, 24e3], [18e3, 18e3]])  # Pa gauge, (targets, chambers)
 SEQUENCE = [0, 1, 2, -1, 1, 0, 2, 2, -1, 0]  # target indices; -1 is rest
-# 3 s between pose targets: the 1.5 s full vent (the longest pulse) plus 1.5 s of slack, so no
+# 4.5 s between pose targets: the 1.5 s full vent (the longest pulse) plus 3 s of slack, so no
 # command is cut short by the next one and the golden stream does not depend on delivery jitter (a
 # cut-short pulse is credited for the time it ran, which varies from one playback to the next).
-# With 1.6 s, a target handled 0.1 s late under CI load once met the next one almost at once.
-STEP_NS = 3_000_000_000
+# The graph has delivered a target up to 1.6 s late and the next one on time, even on an idle
+# machine; tests/nodes/test_bag_playback.py plays again when a target still came too soon.
+STEP_NS = 4_500_000_000
 START_NS = 1_000_000_000
 
 FIXTURE_SUPPLY_PRESSURE = 50e3  # Pa gauge
