@@ -66,6 +66,9 @@ def test_pose_targets_become_valve_commands(ros, tmp_path):
     design_pub.publish(Design(chamber_names=["chamber_0", "chamber_1"], target_names=["a", "b"],
                               pressures=[20e3, 0.0, 5e3, 30e3]))
     pose_pub = node.create_publisher(PoseTarget, topics.POSE_TARGET, qos.COMMANDS)
+    # Made now, so that the e-stop service is discovered while the poses run (a client made just
+    # before the call once did not find it within 20 s in a fresh run of the suite).
+    estop = node.create_client(Trigger, "/valve_driver_node/estop")
     commands: list[ValveCommand] = []
     pressures: list[ChamberPressures] = []
     node.create_subscription(ValveCommand, topics.VALVE_COMMANDS, commands.append, qos.COMMANDS)
@@ -94,7 +97,6 @@ def test_pose_targets_become_valve_commands(ros, tmp_path):
     pose_pub.publish(PoseTarget(index=0, step=3))
     assert ros.spin_until(lambda: len(commands) >= 4), ros.log_of(proc)
     assert list(commands[3].actions)[0] == ValveCommand.INFLATE
-    estop = node.create_client(Trigger, "/valve_driver_node/estop")
     answer = ros.call(estop, Trigger.Request())
     assert answer.success, answer.message
     n_states = len(states)
