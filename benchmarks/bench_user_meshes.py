@@ -28,7 +28,7 @@ from user_corpus import SHAPES  # noqa: E402
 from pneu_ros.config import load_design_config  # noqa: E402
 from pneu_ros.design.pipeline import read_design_inputs, run_design_pipeline  # noqa: E402
 from pneu_ros.errors import InputError, RefusedError  # noqa: E402
-from pneu_ros.optimize.bundle import strength_limit_line  # noqa: E402
+from pneu_ros.optimize.bundle import strength_limit_line, strength_share  # noqa: E402
 
 HAUSDORFF_BOUND = 2e-2
 
@@ -63,11 +63,8 @@ def run_shape(name: str, directory: Path, overrides: list[str]) -> dict[str, obj
         row["refused"] = " ".join(str(exc).split())
         return row | {"stages": stages}
     table = content["table1"]
-    optimization = content["optimization"]
-    # The strength penalty's share of the objective: what the limit held the design back by.
-    strength_share = (optimization.get("strength_term") or 0.0) / max(optimization.get("objective") or 0.0, 1e-300)
     row |= {"stages": stages, "iterations": table["n_iteration"], "hausdorff": table["hausdorff"],
-            "stop": optimization["stop_reason"], "strength_share": strength_share,
+            "stop": content["optimization"]["stop_reason"], "strength_share": strength_share(content),
             "held_back": strength_limit_line(content) is not None}
     return row
 

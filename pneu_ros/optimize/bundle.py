@@ -177,14 +177,20 @@ def write_design_bundle(directory: str | os.PathLike[str], problem: DesignProble
     return content
 
 
+def strength_share(content: dict[str, Any]) -> float:
+    """The strength penalty's share of the final objective (from design.json's content); 0 without one."""
+    optimization = content.get("optimization", {})
+    penalty, objective = optimization.get("strength_term") or 0.0, optimization.get("objective") or 0.0
+    return penalty / objective if objective > 0 else 0.0
+
+
 def strength_limit_line(content: dict[str, Any]) -> str | None:
     """The line saying that the strength limit held the design back (from design.json's content),
     or None when it did not (or was off)."""
-    optimization = content.get("optimization", {})
-    penalty, objective = optimization.get("strength_term") or 0.0, optimization.get("objective") or 0.0
-    if not (optimization.get("strength_limit") and objective > 0 and penalty >= STRENGTH_HOLDS_BACK * objective):
+    share = strength_share(content)
+    if not (content.get("optimization", {}).get("strength_limit") and share >= STRENGTH_HOLDS_BACK):
         return None
-    return (f"strength: the limit holds the design back ({100 * penalty / objective:.0f} % of the objective is "
+    return (f"strength: the limit holds the design back ({100 * share:.0f} % of the objective is "
             "stretch beyond the allowed): its shape is the closest the optimizer found within the limits; "
             "optimize.strength_limit=false designs without them")
 
