@@ -113,6 +113,12 @@ chambers:
   # its border (a bend's flat end joins the strained sides). 1.44e-4 = (2 x wall_thickness)^2;
   # 0 = the paper's rule only. The bent box of the user corpus: 2.07e-2 -> 9.86e-3.
   rigid_patch_area: 1.44e-4
+  # Not in the paper: soft tets (no decisive target) within this distance (m) of a chamber's
+  # region, and nearer to it than to any other chamber, give that chamber room. 0 (default) =
+  # the chamber's own tets only. 6e-3 gives the corpus's bar bent either way 1.5 and 1.7 cm^3
+  # instead of 0.6 and 0.3, the coarse bending cylinder twice its chamber volume, but the heart
+  # no better (docs/chambers.md).
+  soft_reach: 0.0
   # Random seed of the region growing.
   seed: 0
 

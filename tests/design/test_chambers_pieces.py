@@ -25,6 +25,7 @@ from pneu_ros.design.chambers.surfaces import (SurfaceParams, contour_chambers, 
 from pneu_ros.errors import InputError, RefusedError
 from pneu_ros.mesh import check_no_self_intersection, tetrahedralize, validate_surface
 from pneu_ros.mesh.surface_strain import triangle_deformation_gradients
+from pneu_ros.mesh.labels import ChamberLabel
 
 
 def chain(n: int):  # type: ignore[no-untyped-def]
@@ -320,6 +321,44 @@ def test_refinement_pushes_a_too_close_chamber_inward(box_with_two_clusters) -> 
     assert clearance >= params.wall_thickness and iterations >= 1
     validate_surface(*refined[0], "refined sphere")
     check_no_self_intersection(*refined[0], "refined sphere")
+
+
+def test_soft_reach_gives_chambers_the_undecided_band_between_them(box_with_two_clusters) -> None:  # type: ignore[no-untyped-def]
+    # Two chamber regions with a 16 mm band of soft tets (no decisive target) between them, as a
+    # bar bent either way has along its middle: the band is room for both chambers.
+    import trimesh
+
+    mesh, _, outer = box_with_two_clusters
+    centroids = mesh.vertices[mesh.tets].mean(axis=1)
+    labels = np.where(centroids[:, 0] < -0.008, 0, np.where(centroids[:, 0] > 0.008, 1, ChamberLabel.SOFT))
+    volumes, extents = {}, {}
+    for reach in (0.0, 6e-3):
+        params = SurfaceParams(soft_reach=reach)
+        origin, grid, inside = rasterize_labels(mesh.vertices, mesh.tets, labels, outer, params.grid_spacing, 0.01)
+        refined, clearance, _ = refine_thickness(contour_chambers(origin, grid, inside, 2, params), outer,  # type: ignore[arg-type]
+                                                 params)
+        assert clearance >= params.wall_thickness
+        volumes[reach] = [trimesh.Trimesh(v, f).volume for v, f in refined]
+        extents[reach] = (refined[0][0][:, 0].max(), refined[1][0][:, 0].min())
+    # Without reach each chamber ends near its own region's edge at 8 mm...
+    assert extents[0.0][0] < -0.006 and extents[0.0][1] > 0.006
+    # ... with it, each reaches into the band (the walls between them measured above) and stays
+    # on its side of the middle, and gains volume.
+    assert -0.006 < extents[6e-3][0] < 0 < extents[6e-3][1] < 0.006
+    assert all(big > 1.2 * small for big, small in zip(volumes[6e-3], volumes[0.0], strict=True))
+
+
+def test_soft_reach_does_not_take_always_rigid_room(box_with_two_clusters) -> None:  # type: ignore[no-untyped-def]
+    mesh, _, outer = box_with_two_clusters
+    centroids = mesh.vertices[mesh.tets].mean(axis=1)
+    labels = np.where(centroids[:, 0] < -0.008, 0, ChamberLabel.ALWAYS_RIGID)
+    surfaces = []
+    for reach in (0.0, 6e-3):
+        params = SurfaceParams(soft_reach=reach)
+        origin, grid, inside = rasterize_labels(mesh.vertices, mesh.tets, labels, outer, params.grid_spacing, 0.01)
+        surfaces.append(contour_chambers(origin, grid, inside, 1, params)[0])
+    assert surfaces[0] is not None and surfaces[1] is not None
+    assert np.array_equal(surfaces[0][0], surfaces[1][0])
 
 
 def test_a_region_too_thin_for_its_walls_gives_no_surface(box_with_two_clusters) -> None:  # type: ignore[no-untyped-def]

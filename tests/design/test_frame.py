@@ -11,7 +11,7 @@ from synthetic_layout import capsule_surface, make_synthetic_layout
 from pneu_ros.design.frame.field import smooth_principal_field
 from pneu_ros.design.frame.geometry import inside_surface, remesh_uniform, surface_distance
 from pneu_ros.design.frame import FrameParams, build_frame, build_frame_from_layout
-from pneu_ros.errors import InputError
+from pneu_ros.errors import InputError, RefusedError
 from pneu_ros.mesh.surface_strain import face_frames, tangent_principal_strain
 
 MM = 1e-3
@@ -76,6 +76,26 @@ def test_mismatched_strain_arrays_are_refused() -> None:
         build_frame([(v, f)], [major[:-1]], [eigenvalues[:-1]], outer_v, outer_f)
     with pytest.raises(InputError, match="no chambers"):
         build_frame([], [], [], outer_v, outer_f)
+
+
+def test_walls_too_thin_for_the_frame_layers_are_refused_with_the_thickness_that_would_do() -> None:
+    # Each chamber's layer reaches offset + thickness / 2 = 2 mm into its wall (the defaults):
+    # two chambers 3 mm apart would cross layers, and TetGen would only say "self-intersections".
+    outer_v, outer_f = capsule_surface(20 * MM, 40 * MM, 3 * MM)
+    left = capsule_surface(5 * MM, 20 * MM, 1.5 * MM, center=(-6.5 * MM, 0, 0))
+    right = capsule_surface(5 * MM, 20 * MM, 1.5 * MM, center=(6.5 * MM, 0, 0))
+
+    def strain(surface: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        _, b1, b2, _ = face_frames(*surface)
+        return tangent_principal_strain(np.tile(np.diag([1.0, 1.0, 1.3]), (len(surface[1]), 1, 1)), b1, b2)
+
+    fields = [strain(left), strain(right)]
+    with pytest.raises(RefusedError, match=r"chambers 0 and 1 are 3\.0\d mm apart.*wall_thickness above 4 mm"):
+        build_frame([left, right], [m for m, _ in fields], [e for _, e in fields], outer_v, outer_f)
+    near = capsule_surface(5 * MM, 20 * MM, 1.5 * MM, center=(13.5 * MM, 0, 0))  # about 1.5 mm under the side
+    major, eigenvalues = strain(near)
+    with pytest.raises(RefusedError, match=r"chamber 0 is 1\.\d\d mm from the outer surface.*above 2 mm"):
+        build_frame([near], [major], [eigenvalues], outer_v, outer_f)
 
 
 @pytest.fixture(scope="module")

@@ -66,9 +66,10 @@ def test_pose_targets_become_valve_commands(ros, tmp_path):
     design_pub.publish(Design(chamber_names=["chamber_0", "chamber_1"], target_names=["a", "b"],
                               pressures=[20e3, 0.0, 5e3, 30e3]))
     pose_pub = node.create_publisher(PoseTarget, topics.POSE_TARGET, qos.COMMANDS)
-    # Made now, so that the e-stop service is discovered while the poses run (a client made just
+    # Made now, so that the e-stop and lifecycle services are discovered while the poses run (a client made just
     # before the call once did not find it within 20 s in a fresh run of the suite).
     estop = node.create_client(Trigger, "/valve_driver_node/estop")
+    change = node.create_client(ChangeState, "/valve_driver_node/change_state")
     commands: list[ValveCommand] = []
     pressures: list[ChamberPressures] = []
     node.create_subscription(ValveCommand, topics.VALVE_COMMANDS, commands.append, qos.COMMANDS)
@@ -104,10 +105,11 @@ def test_pose_targets_become_valve_commands(ros, tmp_path):
     after = states[n_states + 1]
     assert list(after.exhaust_open) == [True] * len(after.exhaust_open) and not any(after.inflate_open)
     pose_pub.publish(PoseTarget(index=1, step=4))
-    ros.spin_until(lambda: False, timeout=0.5)
+    # Waited for, not slept on: on a loaded machine the target and the log line can take longer
+    # than any fixed pause.
+    assert ros.spin_until(lambda: "pose target 1 (step 4) ignored: inactive" in ros.log_of(proc)), ros.log_of(proc)
+    ros.spin_until(lambda: False, timeout=0.3)  # a command it wrongly sent would be here by now
     assert len(commands) == 4  # disabled after the e-stop
-    assert "pose target 1 (step 4) ignored: inactive" in ros.log_of(proc)
-    change = node.create_client(ChangeState, "/valve_driver_node/change_state")
     assert ros.call(change, ChangeState.Request(transition=Transition(id=Transition.TRANSITION_ACTIVATE))).success
     pose_pub.publish(PoseTarget(index=1, step=5))
     assert ros.spin_until(lambda: len(commands) >= 5), ros.log_of(proc)

@@ -101,6 +101,9 @@ class ChamberParams:
         rigid_patch_area: m²; a connected patch of boundary facets that are each rigid in
             every target is always-rigid once it is this large (not in the paper; see
             :func:`pneu_ros.design.chambers.rigid.rigid_patches`). 0: the paper's clusters only.
+        soft_reach: m; soft tets (no decisive target) of a chamber's Voronoi cell within this
+            distance of its region give the chamber room before the wall cuts (not in the paper;
+            off by default: docs/chambers.md). 0: the chamber's own tets only.
         seed: random seed of the region growing.
     """
 
@@ -131,6 +134,7 @@ class ChamberParams:
     max_refinement_iterations: int = 30
     merge_same_target: bool = True
     rigid_patch_area: float = 1.44e-4
+    soft_reach: float = 0.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -144,7 +148,7 @@ class ChamberParams:
                                    "anchor_tolerance", "max_tet_volume", "max_tet_edge", "max_tets",
                                    "thickness_margin", "max_decimation",
                                    "relaxation_iterations", "taubin_iterations", "max_refinement_iterations",
-                                   "rigid_patch_area"))
+                                   "rigid_patch_area", "soft_reach"))
         if not -1.0 < self.poisson_ratio < 0.5:
             raise InputError(f"chambers.poisson_ratio: must lie in (-1, 0.5), got {self.poisson_ratio}")
 
@@ -583,7 +587,8 @@ def surface_params(params: ChamberParams) -> SurfaceParams:
                          target_edge_length=params.target_edge_length, max_decimation=params.max_decimation,
                          relaxation_iterations=params.relaxation_iterations,
                          taubin_iterations=params.taubin_iterations,
-                         max_refinement_iterations=params.max_refinement_iterations)
+                         max_refinement_iterations=params.max_refinement_iterations,
+                         soft_reach=params.soft_reach)
 
 
 def build_chamber_surfaces(tet_mesh: TetMesh, tet_label: NDArray[np.int64], outer: Surface,

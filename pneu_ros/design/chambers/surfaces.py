@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from scipy import ndimage, sparse
 
 from ...errors import RefusedError
+from ...mesh.labels import ChamberLabel
 
 Surface = tuple[NDArray[np.float64], NDArray[np.int64]]
 
@@ -46,6 +47,7 @@ class SurfaceParams:
     taubin_iterations: int = 10
     max_refinement_iterations: int = 30
     laplacian_weight: float = 1.0
+    soft_reach: float = 0.0
 
 
 def _winding(points: NDArray[np.float64], surface: Surface) -> NDArray[np.float64]:
@@ -166,6 +168,11 @@ def contour_chambers(origin: NDArray[np.float64], labels: NDArray[np.int64], ins
     for chamber in range(n_chambers):
         own = labels == chamber
         cell = owner == chamber
+        if params.soft_reach > 0:
+            # The soft voxels of this chamber's Voronoi cell within soft_reach of its region join
+            # it: where the descriptor was undecided between targets next to a chamber.
+            near = ndimage.distance_transform_edt(~own) * h <= params.soft_reach
+            own = own | ((labels == ChamberLabel.SOFT) & cell & near)
         to_cell_boundary = ndimage.distance_transform_edt(cell) * h if n_chambers > 1 else np.full(labels.shape, np.inf)
         smooth = ndimage.gaussian_filter(own.astype(np.float64), sigma) > 0.5
         keep = smooth & (to_outside >= wall) & (to_cell_boundary >= 0.5 * wall)

@@ -256,6 +256,44 @@ def chamber_layer(vertices: np.ndarray, faces: np.ndarray, params: FrameParams, 
                        f"each other{retried} ({failure})")
 
 
+def check_room_for_layers(chamber_surfaces: Sequence[tuple[np.ndarray, np.ndarray]],
+                          outer_vertices: np.ndarray, outer_faces: np.ndarray, params: FrameParams) -> None:
+    """Refuse walls too thin for the frame layers: each chamber's layer reaches
+    ``offset + thickness / 2`` into its wall, so a chamber needs more than that to the outer
+    surface and more than twice that to its neighbours (else the layers cross, and TetGen
+    refuses the design mesh as self-intersecting, a message that names neither cause nor fix).
+
+    Raises:
+        RefusedError: naming the chambers, the gap in mm and the wall thickness that would do.
+    """
+    import igl
+
+    from ...errors import RefusedError
+
+    reach = params.offset + params.thickness / 2
+    outer_v = np.asarray(outer_vertices, dtype=np.float64)
+    outer_f = np.asarray(outer_faces, dtype=np.int64)
+    for i, (vertices, _) in enumerate(chamber_surfaces):
+        points = np.asarray(vertices, dtype=np.float64)
+        squared, _, _ = igl.point_mesh_squared_distance(points, outer_v, outer_f)
+        gap = float(np.sqrt(squared.min()))
+        if gap <= reach:
+            raise RefusedError(f"chamber {i} is {gap * 1e3:.2f} mm from the outer surface, but its frame "
+                               f"layer reaches {reach * 1e3:g} mm into the wall (frame.offset + frame.thickness / 2): "
+                               f"set chambers.wall_thickness above {reach * 1e3:g} mm, or a smaller frame.offset or "
+                               f"frame.thickness")
+        for j in range(i + 1, len(chamber_surfaces)):
+            other_v, other_f = chamber_surfaces[j]
+            squared, _, _ = igl.point_mesh_squared_distance(points, np.asarray(other_v, dtype=np.float64),
+                                                            np.asarray(other_f, dtype=np.int64))
+            gap = float(np.sqrt(squared.min()))
+            if gap <= 2 * reach:
+                raise RefusedError(f"chambers {i} and {j} are {gap * 1e3:.2f} mm apart, but each one's frame "
+                                   f"layer reaches {reach * 1e3:g} mm into the wall (frame.offset + frame.thickness "
+                                   f"/ 2), so the layers would cross: set chambers.wall_thickness above "
+                                   f"{2 * reach * 1e3:g} mm, or a smaller frame.offset or frame.thickness")
+
+
 def build_frame(chamber_surfaces: Sequence[tuple[np.ndarray, np.ndarray]],
                 strain_directions: Sequence[np.ndarray],
                 strain_eigenvalues: Sequence[np.ndarray],
@@ -281,6 +319,7 @@ def build_frame(chamber_surfaces: Sequence[tuple[np.ndarray, np.ndarray]],
     if not (len(strain_directions) == len(strain_eigenvalues) == n_chambers):
         raise InputError(f"build_frame: {n_chambers} chamber surfaces but {len(strain_directions)} direction and "
                          f"{len(strain_eigenvalues)} eigenvalue arrays")
+    check_room_for_layers(chamber_surfaces, outer_vertices, outer_faces, params)
     timings: dict[str, float] = {}
     deviations: list[float] = []
     t0 = time.perf_counter()
