@@ -200,6 +200,12 @@ def strength_limit_line(content: dict[str, Any]) -> str | None:
 STRENGTH_HOLDS_BACK = 0.01
 
 
+def names_of(content: dict[str, Any]) -> list[str]:
+    """The target names of design.json's content (``target <j>`` where a bundle has none)."""
+    pressures = content.get("pressures") or []
+    return list(content.get("target_names") or [f"target {j}" for j in range(len(pressures))])
+
+
 def design_headlines(content: dict[str, Any]) -> list[str]:
     """The lines a design's summary starts with (from design.json's content): whether it fits
     the supply and the strength limits, and what the palette stage cost in shape."""
@@ -211,11 +217,16 @@ def design_headlines(content: dict[str, Any]) -> list[str]:
                 f"ABOVE the supply {bound / 1e3:.1f} kPa" if bound else "no supply bound (optimize.max_pressure 0)")]
     if bound and pressures.size:
         # A pressure on the bound is the supply holding the design back: say which targets.
-        names = list(content.get("target_names") or [f"target {j}" for j in range(len(pressures))])
+        names = names_of(content)
         limited = [names[j] for j, row in enumerate(np.atleast_2d(pressures)) if row.max() >= bound * (1 - 1e-3)]
         if limited:
             lines.append(f"supply: {', '.join(limited)} ask(s) for the whole supply; with more pressure the shape "
                          "could come closer (a higher calibration supply_pressure, or optimize.max_pressure)")
+    idle = [names_of(content)[j] for j, row in enumerate(np.atleast_2d(pressures)) if row.size and row.max() <= 0]
+    if idle and pressures.size:
+        lines.append(f"pressure: {', '.join(idle)} kept every chamber at 0 Pa gauge, so it stays at the rest "
+                     "shape: from the start no chamber's inflation brought it closer (the start's frame decides "
+                     "which chambers help; optimize.initial_beta sets it, docs/optimize.md)")
     strength = content.get("strength")
     if strength:
         factor = strength.get("smallest_factor")

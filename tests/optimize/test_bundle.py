@@ -152,6 +152,19 @@ def test_headlines_name_the_targets_the_supply_holds_back() -> None:
                                          "(optimize.max_pressure 0)"]
 
 
+def test_headlines_name_a_target_left_at_the_rest_shape() -> None:
+    from pneu_ros.optimize.bundle import design_headlines
+
+    # The user corpus's starfish with two arms: the paper's stiff start never inflated arm-1.
+    content = {"pressures": [[0.0, 0.0], [0.0, 121e3]], "target_names": ["arm-1", "arm-2"],
+               "optimization": {"max_pressure": 0.0}}
+    lines = design_headlines(content)
+    assert lines[1].startswith("pressure: arm-1 kept every chamber at 0 Pa gauge, so it stays at the rest shape")
+    assert "arm-2" not in lines[1] and "optimize.initial_beta" in lines[1]
+    content["pressures"] = [[1e3, 0.0], [0.0, 121e3]]
+    assert len(design_headlines(content)) == 1
+
+
 def test_headlines_say_when_the_strength_limit_holds_the_design_back() -> None:
     from pneu_ros.optimize.bundle import design_headlines
 
