@@ -302,7 +302,7 @@ def _wall_thickness(design: FabricationInput, channels: Sequence[Channel]) -> tu
     surface is the centre line's (sampled every radius / 4) minus the radius: exact up to
     the sampling.
     """
-    from ..optimize.metrics import point_surface_distance
+    from ..mesh import point_surface_distance
 
     v = design.mesh.vertices
     outer = np.asarray(design.outer_faces, dtype=np.int64)

@@ -175,6 +175,17 @@ def winding_number(points: NDArray[np.float64], vertices: NDArray[np.float64],
     return out
 
 
+def point_surface_distance(points: NDArray[np.float64], vertices: NDArray[np.float64],
+                           faces: NDArray[np.int64]) -> NDArray[np.float64]:
+    """Exact distance ``(k,)`` m from each point to the nearest point of the triangle surface."""
+    import igl
+
+    sq, _, _ = igl.point_mesh_squared_distance(np.ascontiguousarray(points, dtype=np.float64),
+                                               np.ascontiguousarray(vertices, dtype=np.float64),
+                                               np.ascontiguousarray(faces, dtype=np.int64))
+    return np.sqrt(np.maximum(sq, 0.0))
+
+
 def check_no_self_intersection(vertices: NDArray[np.float64], faces: NDArray[np.int64], name: str) -> None:
     """Raise InputError if the triangles intersect each other (TetGen's exact ``-d`` check).
 

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError
-from .metrics import point_surface_distance
+from ..mesh import point_surface_distance
 
 #: RGBA at distance 0.
 NEAR_COLOUR = (0.0, 0.0, 1.0, 1.0)

@@ -6,7 +6,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError
-from ..mesh.validate import triangle_areas
+from ..mesh.validate import point_surface_distance, triangle_areas
 
 
 def vertex_areas(vertices: NDArray[np.float64], faces: NDArray[np.int64], n_vertices: int | None = None
@@ -46,17 +46,6 @@ def sample_surface(vertices: NDArray[np.float64], faces: NDArray[np.int64], n_sa
     points = tri[:, 0] + u[:, :1] * (tri[:, 1] - tri[:, 0]) + u[:, 1:] * (tri[:, 2] - tri[:, 0])
     used = np.unique(f)
     return np.concatenate([v[used], points])
-
-
-def point_surface_distance(points: NDArray[np.float64], vertices: NDArray[np.float64],
-                           faces: NDArray[np.int64]) -> NDArray[np.float64]:
-    """Exact distance ``(k,)`` m from each point to the nearest point of the triangle surface."""
-    import igl
-
-    sq, _, _ = igl.point_mesh_squared_distance(np.ascontiguousarray(points, dtype=np.float64),
-                                               np.ascontiguousarray(vertices, dtype=np.float64),
-                                               np.ascontiguousarray(faces, dtype=np.int64))
-    return np.sqrt(np.maximum(sq, 0.0))
 
 
 def hausdorff_distance(vertices_a: NDArray[np.float64], faces_a: NDArray[np.int64],

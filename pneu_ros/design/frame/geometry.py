@@ -74,14 +74,13 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 
 def surface_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Unsigned distance (p,) m from points to a triangle surface (exact, via trimesh)."""
-    import trimesh
+    """Unsigned distance (p,) m from points to a triangle surface (exact:
+    :func:`pneu_ros.mesh.point_surface_distance`, in this module's argument order)."""
+    from ...mesh import point_surface_distance
 
     if len(points) == 0:
         return np.zeros(0)
-    mesh = trimesh.Trimesh(vertices, faces, process=False)
-    _, distance, _ = trimesh.proximity.closest_point(mesh, np.asarray(points, dtype=np.float64))
-    return np.asarray(distance, dtype=np.float64)
+    return point_surface_distance(points, vertices, faces)
 
 
 def inside_surface(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.ndarray:

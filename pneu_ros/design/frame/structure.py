@@ -266,27 +266,19 @@ def check_room_for_layers(chamber_surfaces: Sequence[tuple[np.ndarray, np.ndarra
     Raises:
         RefusedError: naming the chambers, the gap in mm and the wall thickness that would do.
     """
-    import igl
-
     from ...errors import RefusedError
+    from ...mesh import point_surface_distance
 
     reach = params.offset + params.thickness / 2
-    outer_v = np.asarray(outer_vertices, dtype=np.float64)
-    outer_f = np.asarray(outer_faces, dtype=np.int64)
-    for i, (vertices, _) in enumerate(chamber_surfaces):
-        points = np.asarray(vertices, dtype=np.float64)
-        squared, _, _ = igl.point_mesh_squared_distance(points, outer_v, outer_f)
-        gap = float(np.sqrt(squared.min()))
+    for i, (points, _) in enumerate(chamber_surfaces):
+        gap = float(point_surface_distance(points, outer_vertices, outer_faces).min())
         if gap <= reach:
             raise RefusedError(f"chamber {i} is {gap * 1e3:.2f} mm from the outer surface, but its frame "
                                f"layer reaches {reach * 1e3:g} mm into the wall (frame.offset + frame.thickness / 2): "
                                f"set chambers.wall_thickness above {reach * 1e3:g} mm, or a smaller frame.offset or "
                                f"frame.thickness")
         for j in range(i + 1, len(chamber_surfaces)):
-            other_v, other_f = chamber_surfaces[j]
-            squared, _, _ = igl.point_mesh_squared_distance(points, np.asarray(other_v, dtype=np.float64),
-                                                            np.asarray(other_f, dtype=np.int64))
-            gap = float(np.sqrt(squared.min()))
+            gap = float(point_surface_distance(points, *chamber_surfaces[j]).min())
             if gap <= 2 * reach:
                 raise RefusedError(f"chambers {i} and {j} are {gap * 1e3:.2f} mm apart, but each one's frame "
                                    f"layer reaches {reach * 1e3:g} mm into the wall (frame.offset + frame.thickness "
