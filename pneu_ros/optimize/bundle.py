@@ -200,30 +200,25 @@ def strength_limit_line(content: dict[str, Any]) -> str | None:
 STRENGTH_HOLDS_BACK = 0.01
 
 
-def names_of(content: dict[str, Any]) -> list[str]:
-    """The target names of design.json's content (``target <j>`` where a bundle has none)."""
-    pressures = content.get("pressures") or []
-    return list(content.get("target_names") or [f"target {j}" for j in range(len(pressures))])
-
-
 def design_headlines(content: dict[str, Any]) -> list[str]:
     """The lines a design's summary starts with (from design.json's content): whether it fits
     the supply and the strength limits, and what the palette stage cost in shape."""
     pressures = np.asarray(content.get("pressures", []), dtype=np.float64)
+    rows = np.atleast_2d(pressures) if pressures.size else np.zeros((0, 0))  # (targets, chambers) Pa
+    names = list(content.get("target_names") or [f"target {j}" for j in range(len(rows))])
     highest = float(pressures.max(initial=0.0))
     bound = content.get("optimization", {}).get("max_pressure")
     lines = [f"supply: highest pressure {highest / 1e3:.1f} kPa gauge, "
              + (f"within the supply {bound / 1e3:.1f} kPa" if bound and highest <= bound * (1 + 1e-9) else
                 f"ABOVE the supply {bound / 1e3:.1f} kPa" if bound else "no supply bound (optimize.max_pressure 0)")]
-    if bound and pressures.size:
+    if bound:
         # A pressure on the bound is the supply holding the design back: say which targets.
-        names = names_of(content)
-        limited = [names[j] for j, row in enumerate(np.atleast_2d(pressures)) if row.max() >= bound * (1 - 1e-3)]
+        limited = [names[j] for j, row in enumerate(rows) if row.max() >= bound * (1 - 1e-3)]
         if limited:
             lines.append(f"supply: {', '.join(limited)} ask(s) for the whole supply; with more pressure the shape "
                          "could come closer (a higher calibration supply_pressure, or optimize.max_pressure)")
-    idle = [names_of(content)[j] for j, row in enumerate(np.atleast_2d(pressures)) if row.size and row.max() <= 0]
-    if idle and pressures.size:
+    idle = [names[j] for j, row in enumerate(rows) if row.max() <= 0]
+    if idle:
         lines.append(f"pressure: {', '.join(idle)} kept every chamber at 0 Pa gauge, so it stays at the rest "
                      "shape: from the start no chamber's inflation brought it closer (the start's frame decides "
                      "which chambers help; optimize.initial_beta sets it, docs/optimize.md)")
