@@ -24,6 +24,15 @@ from .processes import die_with_parent
 
 NODES = ("design_node", "simulation_node", "pose_sequencer_node", "valve_driver_node")
 
+#: A node writes the stacks of all its threads to its log on this signal (nodes/runner.py), and
+#: a crash (SIGABRT, SIGSEGV) writes them too: :meth:`GraphProcesses.stop` sends it to a node that
+#: does not stop in time before killing it, so that its log says where it hung.
+STACK_DUMP_SIGNAL = signal.SIGUSR1
+# How long a hung node has to write its stacks before it is killed.
+STACK_DUMP_WAIT_S = 1.0
+# How many of a failed node's last log lines `pneu graph` prints.
+LOG_TAIL_LINES = 12
+
 # A ROS 2 namespace: tokens of letters, digits and underscores, not starting with a digit,
 # separated by "/" (rcl's validation rules, without importing rclpy here).
 _NAMESPACE = re.compile(r"/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
@@ -147,9 +156,22 @@ class GraphProcesses:
             try:
                 codes[node] = proc.wait(max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
+                proc.send_signal(STACK_DUMP_SIGNAL)
+                try:
+                    proc.wait(STACK_DUMP_WAIT_S)
+                except subprocess.TimeoutExpired:
+                    pass
                 proc.kill()
                 codes[node] = proc.wait()
         return codes
+
+    def log_tail(self, node: str, lines: int = LOG_TAIL_LINES) -> list[str]:
+        """The last ``lines`` lines of ``node``'s log (empty if it has none)."""
+        try:
+            text = (self.log_dir / f"{node}.log").read_text(errors="replace")
+        except OSError:
+            return []
+        return text.rstrip().splitlines()[-lines:]
 
     def __enter__(self) -> GraphProcesses:
         return self.start()

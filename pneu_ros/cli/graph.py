@@ -114,8 +114,24 @@ def run(args: argparse.Namespace) -> int:
         except KeyboardInterrupt:
             pass
         codes = graph.stop()
-    print("stopped: " + ", ".join(f"{node} {code}" for node, code in codes.items()))
+        print("stopped: " + ", ".join(f"{node} {code}" for node, code in codes.items()))
+        for node, code in codes.items():
+            if code != 0:
+                print(f"{node} exited with {exit_description(code)}; the end of {graph.log_dir / node}.log:")
+                print("\n".join(f"  | {line}" for line in graph.log_tail(node)))
     return 0 if all(code == 0 for code in codes.values()) else 1
+
+
+def exit_description(code: int) -> str:
+    """``code`` as a person reads it: ``code 2``, or ``signal 6 (SIGABRT)`` for a negative one."""
+    import signal
+
+    if code >= 0:
+        return f"code {code}"
+    try:
+        return f"signal {-code} ({signal.Signals(-code).name})"
+    except ValueError:
+        return f"signal {-code}"
 
 
 def start_sequence_when_ready(running: Callable[[], bool], namespace: str = "") -> None:

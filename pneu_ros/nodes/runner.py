@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import faulthandler
 import signal
 import sys
 from collections.abc import Callable, Sequence
@@ -15,6 +16,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from ..errors import PneuError
+from ..graph import STACK_DUMP_SIGNAL
 
 
 # How often the spin loop returns to Python, where a SIGINT or SIGTERM is handled.
@@ -54,10 +56,6 @@ class InlineDefaultGroupExecutor(MultiThreadedExecutor):
                 future.result()
 
 
-def _interrupt(_signum: int, _frame: object) -> None:
-    raise KeyboardInterrupt
-
-
 def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *,
              inline_default_group: bool = False) -> int:
     """Init rclpy, spin the node until SIGINT/SIGTERM or shutdown, clean up; return an exit code.
@@ -73,13 +71,21 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *
     ``with rclpy.init()`` keeps this working on Jazzy's rclpy 7.x.
     """
     rclpy.init(args=list(args) if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
-    # While the node is built, a signal is only noted: a node that configures itself (the valve
-    # driver's autostart opens the link and vents) must not be interrupted half-way, or there is
-    # no node left to run its exit path (measured: 1 run in about 30 of `pneu graph` stopped
-    # right after the driver connected left no exit vent). Once built, the stop takes effect.
-    deferred: list[int] = []
-    signal.signal(signal.SIGINT, lambda signum, _frame: deferred.append(signum))
-    signal.signal(signal.SIGTERM, lambda signum, _frame: deferred.append(signum))
+    # A crash in native code (an abort in the middleware, a segfault) writes every thread's Python
+    # stack to stderr, the node's log; so does STACK_DUMP_SIGNAL, which `pneu graph` sends to a
+    # node that does not stop in time.
+    faulthandler.enable()
+    faulthandler.register(STACK_DUMP_SIGNAL, all_threads=True)
+    # A signal is only noted, and the spin loop below stops on it between two spins, as the bag
+    # recorder does (nodes/bag_nodes.py). Raising KeyboardInterrupt from the handler stopped the
+    # node wherever its main thread was, inside the executor's wait-set and work bookkeeping too.
+    # The node is built first all the same: a node that configures itself (the valve driver's
+    # autostart opens the link and vents) must not be interrupted half-way, or there is no node
+    # left to run its exit path (measured: 1 run in about 30 of `pneu graph` stopped right after
+    # the driver connected left no exit vent).
+    stop_signals: list[int] = []
+    signal.signal(signal.SIGINT, lambda signum, _frame: stop_signals.append(signum))
+    signal.signal(signal.SIGTERM, lambda signum, _frame: stop_signals.append(signum))
     node: Node | None = None
     try:
         try:
@@ -87,25 +93,20 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *
         except (PneuError, ParameterException) as exc:
             print(f"{sys.argv[0].rsplit('/', 1)[-1]}: error: {' '.join(str(exc).split())}", file=sys.stderr)
             return 2
-        signal.signal(signal.SIGINT, _interrupt)
-        signal.signal(signal.SIGTERM, _interrupt)
-        if deferred:
-            raise KeyboardInterrupt
         executor_type = InlineDefaultGroupExecutor if inline_default_group else MultiThreadedExecutor
         executor = executor_type(num_threads=4)
         executor.add_node(node)
         try:
-            while rclpy.ok():
+            while rclpy.ok() and not stop_signals:
                 executor.spin_once(timeout_sec=SIGNAL_POLL_S)
         except RCLError:
             # A shutdown from elsewhere (rclpy.shutdown) between the executor's context check and
             # its wait set surfaces as "context is not valid": the shutdown path, not a failure.
             if rclpy.ok():
                 raise
-            raise ExternalShutdownException() from None
         finally:
             executor.shutdown()
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:
         pass
     finally:
         # Shutting down: a second Ctrl-C must not interrupt the exit path (the valve driver's vent).

@@ -40,6 +40,9 @@ from .runner import run_node
 if TYPE_CHECKING:
     from builtin_interfaces.msg import Time
 
+# How long the exit path waits for a running solve; below `pneu graph`'s 10 s before it kills a node.
+EXIT_JOIN_S = 8.0
+
 
 def mesh_message(vertices: np.ndarray, faces: np.ndarray) -> Mesh:
     """shape_msgs/Mesh of a triangle surface (vertices in m)."""
@@ -149,6 +152,8 @@ class SimulationNode(Node):
             predictor = self._predictor
             try:
                 prediction = predictor.predict(list(msg.pressures))
+                if self._stopping:  # the node is being destroyed: its publishers may be gone
+                    return
                 surface = self._surface_message(predictor, prediction)
                 self._surface_pub.publish(surface)
                 self._marker_pub.publish(self._marker_message(predictor, prediction, msg.target_index, surface))
@@ -226,9 +231,18 @@ class SimulationNode(Node):
         return response
 
     def on_process_exit(self) -> None:
+        """Stop the worker and wait for the solve it may be in (up to ``EXIT_JOIN_S``).
+
+        The node's publishers are destroyed next, and a daemon thread still inside native code
+        (a sparse solve, a DDS publish) when the interpreter finalizes is torn down mid-call;
+        so the worker is stopped first, and a solve that finishes meanwhile publishes nothing.
+        """
         with self._wake:
             self._stopping = True
             self._wake.notify()
+        self._worker.join(EXIT_JOIN_S)
+        if self._worker.is_alive():
+            self.get_logger().warning(f"exit: a solve still running after {EXIT_JOIN_S:.0f} s; not waiting for it")
 
 
 def main(args: list[str] | None = None) -> int:

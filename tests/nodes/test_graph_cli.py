@@ -16,6 +16,14 @@ def _stop(proc: subprocess.Popen, signum: int) -> str:
         raise
 
 
+def test_exit_descriptions_name_the_signal():
+    from pneu_ros.cli.graph import exit_description
+
+    assert exit_description(0) == "code 0"
+    assert exit_description(2) == "code 2"
+    assert exit_description(-6) == "signal 6 (SIGABRT)"
+
+
 def test_graph_starts_all_nodes_and_stops_them_cleanly(ros, tmp_path):
     logs = tmp_path / "logs"
     run = subprocess.run([str(VENV_BIN / "pneu"), "graph", "--port", "emulator://", "--duration", "6",

@@ -71,3 +71,54 @@ def test_an_exception_in_a_default_group_callback_reaches_the_spin_loop(ros):
     finally:
         executor.shutdown()
         node.destroy_node()
+
+
+# A node whose exit path never returns: `pneu graph` must get its stacks into the log before it
+# kills it, so that a hung node says where it hung.
+STUCK_ON_EXIT_NODE = """
+import sys
+import time
+
+from rclpy.node import Node
+
+from pneu_ros.nodes.runner import run_node
+
+
+class StuckOnExit(Node):
+    def __init__(self):
+        super().__init__("stuck_on_exit")
+        self.get_logger().info("built")
+
+    def on_process_exit(self):
+        time.sleep(120)
+
+
+sys.exit(run_node(StuckOnExit, []))
+"""
+
+
+def test_a_node_stuck_on_exit_writes_its_stacks_to_its_log_before_it_is_killed(ros, tmp_path):
+    import sys
+
+    from pneu_ros.cli.graph import exit_description
+    from pneu_ros.graph import GraphProcesses, GraphSpec
+
+    script = tmp_path / "stuck.py"
+    script.write_text(STUCK_ON_EXIT_NODE)
+
+    class StuckSpec(GraphSpec):
+        def command(self, node: str) -> list[str]:
+            return [sys.executable, str(script)]
+
+    graph = GraphProcesses(StuckSpec.from_file(None, nodes=("design_node",)), tmp_path / "logs", env=ros.env).start()
+    log = tmp_path / "logs" / "design_node.log"
+    try:
+        assert ros.spin_until(lambda: "built" in log.read_text(), timeout=60), log.read_text()
+    finally:
+        codes = graph.stop(timeout=2.0)
+    assert codes == {"design_node": -9}
+    assert exit_description(codes["design_node"]) == "signal 9 (SIGKILL)"
+    # faulthandler's dump of the main thread, innermost frame first.
+    tail = "\n".join(graph.log_tail("design_node"))
+    assert "in on_process_exit" in tail and "in run_node" in tail, tail
+
