@@ -35,13 +35,19 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 def run(args: argparse.Namespace) -> int:
     import contextlib
+    import faulthandler
     import signal
+    import sys
     import time
     from pathlib import Path
 
     from ..actuate.sequence import check_sequence_against_bundle, load_sequence
     from ..errors import InputError
-    from ..graph import GraphProcesses, GraphSpec, normalized_namespace
+    from ..graph import STACK_DUMP_SIGNAL, GraphProcesses, GraphSpec, normalized_namespace
+
+    # As in every node (nodes/runner.py): `kill -USR1` writes where each thread of this process is,
+    # to stderr, even one stuck in native code; for a graph that no longer answers Ctrl-C.
+    faulthandler.register(STACK_DUMP_SIGNAL, file=sys.__stderr__, all_threads=True)
 
     overrides: dict[str, dict[str, object]] = {"valve_driver_node": {"autostart": True}}
     if args.bundle:

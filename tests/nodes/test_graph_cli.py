@@ -2,18 +2,25 @@
 
 import signal
 import subprocess
+import time
 
 from conftest import VENV_BIN
 
 
 def _stop(proc: subprocess.Popen, signum: int) -> str:
-    """Send ``signum`` to a running `pneu graph` and return its output; kill it if it hangs."""
+    """Send ``signum`` to a running `pneu graph` and return its output; if it hangs, fail with its
+    output and the stacks of its threads (STACK_DUMP_SIGNAL), then kill it."""
+    from pneu_ros.graph import STACK_DUMP_WAIT_S, STACK_DUMP_SIGNAL
+
     proc.send_signal(signum)
     try:
         return proc.communicate(timeout=60)[0]
     except subprocess.TimeoutExpired:
+        proc.send_signal(STACK_DUMP_SIGNAL)
+        time.sleep(STACK_DUMP_WAIT_S)
         proc.kill()
-        raise
+        output = proc.communicate()[0]  # all of it: a communicate() after a timeout loses nothing
+        raise AssertionError(f"pneu graph did not stop within 60 s of signal {signum}:\n{output}") from None
 
 
 def test_exit_descriptions_name_the_signal():
@@ -134,3 +141,51 @@ def test_graph_sim_times_the_sequence_on_the_firmware_clock(ros, bundle_dir, tmp
     # driver would refuse.
     assert "simulated tank regulated at" in output
     assert open_intervals(read_pin_log(pins), "c0_inflate"), output
+
+
+def test_graph_prints_how_a_failed_node_ended_and_the_end_of_its_log(monkeypatch, tmp_path, capsys):
+    import argparse
+    import faulthandler
+
+    from pneu_ros import graph as graph_module
+    from pneu_ros.graph import STACK_DUMP_SIGNAL
+    from pneu_ros.cli import graph as graph_cli
+
+    real_log_tail = graph_module.GraphProcesses.log_tail
+
+    class AbortingSimulation:
+        """GraphProcesses whose simulation node aborted on its way out."""
+
+        def __init__(self, spec, log_dir, env=None):
+            self.spec, self.log_dir = spec, tmp_path / "logs"
+
+        def __enter__(self):
+            self.log_dir.mkdir()
+            (self.log_dir / "simulation_node.log").write_text("".join(f"line {k}\n" for k in range(30))
+                                                              + "Fatal Python error: Aborted\n")
+            return self
+
+        def __exit__(self, *exc):
+            return None
+
+        def check(self):
+            return None
+
+        def stop(self):
+            return {node: (-6 if node == "simulation_node" else 0) for node in self.spec.nodes}
+
+        def log_tail(self, node):
+            return real_log_tail(self, node)
+
+    monkeypatch.setattr(graph_module, "GraphProcesses", AbortingSimulation)
+    args = argparse.Namespace(params=None, bundle=None, port="emulator://", sim=False, pin_log=None, sequence=None,
+                              duration=0.1, namespace="", log_dir=str(tmp_path / "logs"))
+    try:
+        assert graph_cli.run(args) == 1
+    finally:
+        faulthandler.unregister(STACK_DUMP_SIGNAL)
+    out = capsys.readouterr().out
+    assert "stopped: design_node 0, simulation_node -6, pose_sequencer_node 0, valve_driver_node 0" in out
+    log = tmp_path / "logs" / "simulation_node.log"
+    assert f"simulation_node exited with signal 6 (SIGABRT); the end of {log}:" in out
+    assert "  | Fatal Python error: Aborted" in out and "  | line 19" in out and "line 18\n" not in out
