@@ -3,14 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import signal
-import threading
-from collections.abc import Callable
-from types import FrameType
-from typing import Any
 
-# What signal.signal takes and returns: a function, SIG_DFL or SIG_IGN, or None (not set from Python).
-_Handler = Callable[[int, FrameType | None], Any] | int | None
+from .main import StopSignals
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -38,47 +32,6 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     info = sub.add_parser("info", help="print a bag's topics, types and message counts")
     info.add_argument("bag", metavar="BAG")
     info.set_defaults(func=run_info)
-
-
-class StopSignals:
-    """While entered, SIGINT and SIGTERM only record that a stop was asked for (``stop()`` turns
-    true); on exit the previous handlers are back.
-
-    The recorder then stops where it checks, never in the middle of a step: Python's SIGINT
-    handler raises KeyboardInterrupt wherever the main thread is (an import, ``rclpy.init``,
-    the node's construction, the writer's close), which left a recorder half-started or half-
-    stopped. A repeated signal changes nothing: the bag is finished first. Outside the main
-    thread (where Python cannot install handlers) nothing is installed.
-    """
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-    def __init__(self) -> None:
-        self.received: int | None = None
-        self._previous: dict[int, _Handler] = {}
-
-    def __call__(self) -> bool:
-        return self.received is not None
-
-    def __enter__(self) -> StopSignals:
-        from .main import unblock_stop_signals
-
-        if threading.current_thread() is threading.main_thread():
-            for number in self.SIGNALS:
-                self._previous[number] = signal.signal(number, self._on_signal)
-        # `pneu` held them back until now (cli/main.py): one sent while it started is taken here.
-        unblock_stop_signals()
-        return self
-
-    def __exit__(self, *exc_info: object) -> None:
-        for number, previous in self._previous.items():
-            # None: the previous handler was not installed from Python; the default is the nearest.
-            signal.signal(number, previous if previous is not None else signal.SIG_DFL)
-        self._previous.clear()
-
-    def _on_signal(self, number: int, _frame: object) -> None:
-        if self.received is None:
-            self.received = number
 
 
 def run_record(args: argparse.Namespace) -> int:

@@ -30,24 +30,23 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                    help="ROS 2 namespace of the graph's nodes, topics and services (e.g. rig_a: /rig_a/pneu/...), "
                         "so that two rigs can run side by side")
     p.add_argument("--log-dir", default="graph_logs", metavar="DIR", help="one log file per node (default graph_logs)")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, handles_stop_signals=True)
 
 
 def run(args: argparse.Namespace) -> int:
     import contextlib
     import faulthandler
-    import signal
-    import sys
     import time
     from pathlib import Path
 
     from ..actuate.sequence import check_sequence_against_bundle, load_sequence
     from ..errors import InputError
     from ..graph import STACK_DUMP_SIGNAL, GraphProcesses, GraphSpec, normalized_namespace
+    from .main import StopSignals
 
     # As in every node (nodes/runner.py): `kill -USR1` writes where each thread of this process is,
     # to stderr, even one stuck in native code; for a graph that no longer answers Ctrl-C.
-    faulthandler.register(STACK_DUMP_SIGNAL, file=sys.__stderr__, all_threads=True)
+    faulthandler.register(STACK_DUMP_SIGNAL, file=2, all_threads=True)  # fd 2, even under a capture of sys.stderr
 
     overrides: dict[str, dict[str, object]] = {"valve_driver_node": {"autostart": True}}
     if args.bundle:
@@ -70,14 +69,11 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--duration: must be > 0, got {args.duration}")
     normalized_namespace(args.namespace)  # refused before the simulator or any node starts
 
-    def terminate(_signum: int, _frame: object) -> None:
-        raise KeyboardInterrupt
-
-    # SIGTERM (kill, a supervisor) stops the graph like Ctrl-C: every node is stopped and the valve
-    # driver vents. Otherwise the nodes, in their own sessions, would outlive this process.
-    previous = signal.signal(signal.SIGTERM, terminate)
-    with contextlib.ExitStack() as stack:
-        stack.callback(signal.signal, signal.SIGTERM, previous)
+    # SIGINT and SIGTERM (kill, a supervisor) are only noted (StopSignals) and the graph stops at its
+    # next check: every node is stopped and the valve driver vents; the nodes, in their own
+    # sessions, would otherwise outlive this process. A second signal during the stop changes
+    # nothing.
+    with StopSignals() as stop, contextlib.ExitStack() as stack:
         if args.sim:
             from ..actuate.simulator import FirmwareSimulator
             from ..nodes.graph_client import GraphClient
@@ -110,15 +106,12 @@ def run(args: argparse.Namespace) -> int:
 
         def running() -> bool:
             graph.check()
-            return args.duration is None or time.monotonic() - started < args.duration
+            return not stop() and (args.duration is None or time.monotonic() - started < args.duration)
 
-        try:
-            if args.sequence:
-                start_sequence_when_ready(running, spec.namespace)
-            while running():
-                time.sleep(0.2)
-        except KeyboardInterrupt:
-            pass
+        if args.sequence and running():
+            start_sequence_when_ready(running, spec.namespace)
+        while running():
+            time.sleep(0.2)
         codes = graph.stop()
         print("stopped: " + ", ".join(f"{node} {code}" for node, code in codes.items()))
         for node, code in codes.items():

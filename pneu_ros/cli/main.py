@@ -15,8 +15,9 @@ import importlib
 import signal
 import sys
 import threading
-from collections.abc import Sequence
-from typing import NoReturn
+from collections.abc import Callable, Sequence
+from types import FrameType
+from typing import Any, NoReturn
 
 from .. import __version__
 from ..errors import PneuError
@@ -70,6 +71,9 @@ def build_parser() -> argparse.ArgumentParser:
 #: ignored" and drop it (a recorder then never stopped: benchmarks/bench_bag_record_stop.py).
 STOP_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM})
 
+# What signal.signal takes and returns: a function, SIG_DFL or SIG_IGN, or None (not set from Python).
+_Handler = Callable[[int, FrameType | None], Any] | int | None
+
 
 def unblock_stop_signals() -> None:
     """Let :data:`STOP_SIGNALS` in (one that came meanwhile is delivered now). A command that
@@ -77,6 +81,47 @@ def unblock_stop_signals() -> None:
     are in place; for every other command :func:`main` calls it before the command runs."""
     if threading.current_thread() is threading.main_thread():
         signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+
+
+class StopSignals:
+    """While entered, SIGINT and SIGTERM only record that a stop was asked for (``stop()`` turns
+    true); on exit the previous handlers are back.
+
+    A command then stops where it checks, never in the middle of a step: Python's SIGINT
+    handler raises KeyboardInterrupt wherever the main thread is (an import, ``rclpy.init``,
+    the node's construction, the writer's close), which left a recorder half-started or half-
+    stopped, and where an exception cannot propagate it is lost ("Exception ignored in ...":
+    `pneu graph` then ran on after Ctrl-C). A repeated signal changes nothing. Outside the main
+    thread (where Python cannot install handlers) nothing is installed. Used by ``pneu bag
+    record`` and ``pneu graph`` (``handles_stop_signals``).
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.received: int | None = None
+        self._previous: dict[int, _Handler] = {}
+
+    def __call__(self) -> bool:
+        return self.received is not None
+
+    def __enter__(self) -> StopSignals:
+        if threading.current_thread() is threading.main_thread():
+            for number in self.SIGNALS:
+                self._previous[number] = signal.signal(number, self._on_signal)
+        # `pneu` held them back until now (cli/main.py): one sent while it started is taken here.
+        unblock_stop_signals()
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        for number, previous in self._previous.items():
+            # None: the previous handler was not installed from Python; the default is the nearest.
+            signal.signal(number, previous if previous is not None else signal.SIG_DFL)
+        self._previous.clear()
+
+    def _on_signal(self, number: int, _frame: object) -> None:
+        if self.received is None:
+            self.received = number
 
 
 def main(argv: Sequence[str] | None = None) -> int:
