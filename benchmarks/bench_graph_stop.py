@@ -36,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "nodes"))
 import graph_soak  # noqa: E402
 
 from pneu_ros.cli.demo import MAX_DOMAIN, MIN_DOMAIN  # noqa: E402
-from pneu_ros.graph import STACK_DUMP_SIGNAL, STACK_DUMP_WAIT_S  # noqa: E402
+from pneu_ros.graph import dump_stacks_and_kill  # noqa: E402
 
 PNEU = Path(sys.executable).parent / "pneu"
 
@@ -64,9 +64,8 @@ def read_until(proc: subprocess.Popen[bytes], marker: bytes, timeout: float) -> 
 
 
 def dump_and_kill(proc: subprocess.Popen[bytes]) -> bytes:
-    proc.send_signal(STACK_DUMP_SIGNAL)
-    time.sleep(STACK_DUMP_WAIT_S + 0.5)
-    proc.kill()
+    """What a hung graph printed still, with the stacks of its threads."""
+    dump_stacks_and_kill(proc)
     return proc.communicate()[0] or b""
 
 

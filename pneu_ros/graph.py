@@ -118,6 +118,16 @@ class GraphSpec:
         return args
 
 
+def dump_stacks_and_kill(proc: subprocess.Popen[Any]) -> None:
+    """Ask a hung node or `pneu graph` for the stacks of its threads (:data:`STACK_DUMP_SIGNAL`,
+    written to its stderr), give it :data:`STACK_DUMP_WAIT_S` to write them, then kill it."""
+    proc.send_signal(STACK_DUMP_SIGNAL)
+    try:
+        proc.wait(STACK_DUMP_WAIT_S)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
 class GraphProcesses:
     """Starts the graph's node processes, watches them, and stops them with SIGINT."""
 
@@ -142,7 +152,7 @@ class GraphProcesses:
         """Raise if a node has exited; its log's last line says why."""
         for node, proc in self.processes.items():
             if proc.poll() is not None:
-                lines = (self.log_dir / f"{node}.log").read_text(errors="replace").strip().splitlines()
+                lines = self.log_tail(node, 1)
                 raise PneuError(f"{node} exited with code {proc.returncode}: {lines[-1] if lines else 'no output'}")
 
     def stop(self, timeout: float = 10.0) -> dict[str, int]:
@@ -156,12 +166,7 @@ class GraphProcesses:
             try:
                 codes[node] = proc.wait(max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
-                proc.send_signal(STACK_DUMP_SIGNAL)
-                try:
-                    proc.wait(STACK_DUMP_WAIT_S)
-                except subprocess.TimeoutExpired:
-                    pass
-                proc.kill()
+                dump_stacks_and_kill(proc)
                 codes[node] = proc.wait()
         return codes
 

@@ -2,23 +2,20 @@
 
 import signal
 import subprocess
-import time
 
 from conftest import VENV_BIN
 
 
 def _stop(proc: subprocess.Popen, signum: int) -> str:
     """Send ``signum`` to a running `pneu graph` and return its output; if it hangs, fail with its
-    output and the stacks of its threads (STACK_DUMP_SIGNAL), then kill it."""
-    from pneu_ros.graph import STACK_DUMP_WAIT_S, STACK_DUMP_SIGNAL
+    output and the stacks of its threads, then kill it."""
+    from pneu_ros.graph import dump_stacks_and_kill
 
     proc.send_signal(signum)
     try:
         return proc.communicate(timeout=60)[0]
     except subprocess.TimeoutExpired:
-        proc.send_signal(STACK_DUMP_SIGNAL)
-        time.sleep(STACK_DUMP_WAIT_S)
-        proc.kill()
+        dump_stacks_and_kill(proc)
         output = proc.communicate()[0]  # all of it: a communicate() after a timeout loses nothing
         raise AssertionError(f"pneu graph did not stop within 60 s of signal {signum}:\n{output}") from None
 
